@@ -1,0 +1,424 @@
+"""Runner tests.
+
+The fast ones use a tiny gymnasium stand-in for the environment (a straight corridor, defined here and
+registered as ``<this module>:FakeNav-v0`` so spawned workers can import it). The ``render`` ones run
+the real ``VistaObjectNav-v1`` on the ``mini`` split.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from types import SimpleNamespace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from vista_mani.agents import BasePolicy
+from vista_mani.eval import results as R
+from vista_mani.eval.runner import EvalConfig, EvalConfigError, episode_seed, evaluate
+
+ACTIONS = ("MoveAhead", "RotateLeft", "RotateRight", "LookUp", "LookDown", "Stop")
+
+
+# --------------------------------------------------------------------------- a fake environment
+
+
+class FakeNav(gym.Env):
+    """Corridor along +x. The winning region is x >= l (l = shortest_path_length); the target sits at
+    x = l + 0.75, so the horizontal distance is < 1.0 exactly in the winning region. Episode id
+    "crash" kills the process at reset, "boom" makes env.step raise."""
+
+    def __init__(self, preset="cow", split="val", privileged=False, width=None, height=None):
+        self.privileged = privileged
+        self.action_space = gym.spaces.Discrete(6)
+        self.observation_space = gym.spaces.Dict({})
+
+    def _obs(self):
+        v = int(self.x * 40) % 256
+        obs = {
+            "rgb": np.full((8, 8, 3), v, np.uint8),
+            "depth": np.full((8, 8), self.tx - self.x, np.float32),
+            "intrinsics": np.eye(3, dtype=np.float32),
+            "camera_pose": np.eye(4, dtype=np.float32),
+            "horizon": np.float32(0.0),
+        }
+        if self.privileged:
+            if self.yaw != 0:
+                a = 1
+            elif self.x < self.l - 1e-9:
+                a = 0
+            else:
+                a = 5
+            obs["oracle_action"] = np.int64(a)
+            obs["agent_pose"] = np.array([self.x, 0, 0, self.yaw, 0], np.float32)
+        return obs
+
+    def _info(self, stopped=False, ok=True):
+        hd = self.tx - self.x
+        visible = self.yaw == 0 and hd < 2.0
+        return {
+            "success": bool(stopped and visible and hd < 1.0),
+            "stopped": stopped,
+            "action_success": ok,
+            "agent_pose": np.array([self.x, 0.0, 0.0, self.yaw, 0.0], np.float32),
+            "distance_to_goal": max(0.0, self.l - self.x),
+            "horizontal_distance": hd,
+            "target_visible": visible,
+            "target_pixels": 10 if visible else 0,
+            "target_in_view": visible,
+            "elapsed_steps": self.t,
+        }
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        ep = options["episode"]
+        self.ep = ep
+        if ep["id"] == "crash":
+            os._exit(3)
+        self.l = float(ep["shortest_path_length"])
+        self.tx = self.l + 0.75
+        self.x, self.yaw, self.t = 0.0, int(ep.get("initial_orientation", 0)), 0
+        return self._obs(), self._info()
+
+    def step(self, action):
+        if self.ep["id"] == "boom":
+            raise RuntimeError("simulated simulator failure")
+        self.t += 1
+        ok = True
+        a = int(action)
+        if a == 0:
+            if self.yaw == 0 and self.x + 0.25 <= self.tx - 0.25 + 1e-9:
+                self.x = round(self.x + 0.25, 6)
+            else:
+                ok = False
+        elif a in (1, 2):
+            self.yaw = (self.yaw + (30 if a == 1 else -30)) % 360
+        stopped = a == 5
+        return self._obs(), 0.0, stopped, False, self._info(stopped, ok)
+
+
+if "FakeNav-v0" not in gym.registry:
+    gym.register("FakeNav-v0", entry_point=FakeNav)
+FAKE_ENV = f"{__name__}:FakeNav-v0"
+HERE = __name__
+
+
+def fake_episodes(ids=None, n=6):
+    ids = ids or [f"ep{i}" for i in range(n)]
+    eps = []
+    for i, eid in enumerate(ids):
+        eps.append(
+            {
+                "id": eid,
+                "scene": f"scene{i % 2}",
+                "split": "val",
+                "task": "objectnav",
+                "object_type": ["Mug", "Apple", "Vase"][i % 3],
+                "target_instance_id": f"t{i}",
+                "target_position": [0.75 + 0.25 * (i + 1), 0.0, 0.5],
+                "initial_position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                "initial_orientation": 0 if i % 2 == 0 else 30,
+                "initial_horizon": 0,
+                "shortest_path": [{"x": 0.0, "y": 0.0, "z": 0.0}],
+                "shortest_path_length": 0.25 * (i + 1),
+            }
+        )
+    return SimpleNamespace(episodes=eps, sha256="f" * 64, split="val")
+
+
+def cfg(out, **kw):
+    base = dict(out=out, env_id=FAKE_ENV, split="val", agent="oracle", workers=0, progress=False)
+    base.update(kw)
+    return EvalConfig(**base)
+
+
+def strip_times(records):
+    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in records]
+
+
+# --------------------------------------------------------------------------- policies for the tests
+
+
+class GarbagePolicy(BasePolicy):
+    """Returns junk, then one valid action, then Stop."""
+
+    JUNK = [None, "Jump", 17, -1, 2.5, "stop", {"a": 1}, True]
+
+    def reset(self, task):
+        super().reset(task)
+        self.t = 0
+
+    def act(self, observation):
+        self.t += 1
+        if self.t <= len(self.JUNK):
+            return self.JUNK[self.t - 1]
+        return np.int64(2) if self.t == len(self.JUNK) + 1 else "Stop"
+
+
+class RaisingPolicy(BasePolicy):
+    """Raises on episode ``raise_on`` after two steps, otherwise turns twice and stops."""
+
+    def __init__(self, raise_on: str = "ep1"):
+        self.raise_on = raise_on
+
+    def reset(self, task):
+        super().reset(task)
+        self.eid, self.t = task.episode_id, 0
+
+    def act(self, observation):
+        self.t += 1
+        if self.eid == self.raise_on and self.t > 2:
+            raise ValueError("policy exploded")
+        return "RotateLeft" if self.t <= 2 else "Stop"
+
+
+class PeekingPolicy(BasePolicy):
+    """Non-privileged: fails loudly if it ever sees a privileged key."""
+
+    def act(self, observation):
+        leaked = {"segmentation", "target_mask", "agent_pose", "oracle_action"} & set(observation)
+        if leaked:
+            raise AssertionError(f"privileged keys leaked: {sorted(leaked)}")
+        return "Stop"
+
+
+# --------------------------------------------------------------------------- fast tests
+
+
+def test_episode_seed_stable_and_distinct():
+    assert episode_seed(0, "ep0") == episode_seed(0, "ep0")
+    assert episode_seed(0, "ep0") != episode_seed(1, "ep0")
+    assert episode_seed(0, "ep0") != episode_seed(0, "ep1")
+    assert 0 <= episode_seed(123, "x") < 2**31
+    # frozen: changing the hash silently would change every published record
+    assert episode_seed(0, "ep0") == 1593482073
+
+
+def test_oracle_inprocess(tmp_path):
+    res = evaluate(cfg(tmp_path / "run"), episode_set=fake_episodes())
+    assert res.ran == 6 and res.errors == 0
+    assert [r["episode_id"] for r in res.records] == [f"ep{i}" for i in range(6)]
+    for r in res.records:
+        assert r["success"] is True and r["termination"] == "stop" and r["env_success"] is True
+        assert r["privileged"] is True and r["failure_mode"] == "success"
+        assert r["trajectory"][0][:3] == [0.0, 0.0, 0.0]
+        assert len(r["trajectory"]) == r["steps"] + 1
+        assert r["seed"] == episode_seed(0, r["episode_id"])
+    # odd episodes start rotated by 30 deg: the oracle turns (11 rotations) first, SPL still 1
+    assert all(r["spl"] == pytest.approx(1.0) for r in res.records)
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["schema_version"] == R.RESULTS_SCHEMA_VERSION
+    assert s["episodes"] == 6 and s["metrics"]["success"]["mean"] == 1.0
+    assert s["metrics"]["success"]["ci95"] == [1.0, 1.0]
+    assert set(s["per_category"]) == {"Mug", "Apple", "Vase"}
+    assert s["provenance"]["preset"]["name"] == "cow" and s["provenance"]["privileged"] is True
+    md = (tmp_path / "run" / "summary.md").read_text()
+    assert "preset: **cow**" in md and "max_steps=250" in md
+
+
+def test_required_record_fields(tmp_path):
+    res = evaluate(cfg(tmp_path / "run", episodes=2), episode_set=fake_episodes())
+    need = (
+        "episode_id scene split task preset agent agent_options privileged seed success spl soft_spl "
+        "distance_to_goal oracle_success trajectory_length steps termination error invalid_actions "
+        "failure_mode shortest_path_length target_category target_position trajectory wall_time_s"
+    ).split()
+    lines = (tmp_path / "run" / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 2 == len(res.records)
+    for line in lines:
+        rec = json.loads(line)
+        missing = [k for k in need if k not in rec]
+        assert not missing
+        assert len(rec["target_position"]) == 3
+        assert all(len(p) == 5 for p in rec["trajectory"])
+
+
+def test_garbage_actions_counted_and_run_goes_on(tmp_path):
+    res = evaluate(
+        cfg(tmp_path / "run", agent=f"{HERE}:GarbagePolicy", episodes=3), episode_set=fake_episodes()
+    )
+    assert len(res.records) == 3
+    for r in res.records:
+        junk = len(GarbagePolicy.JUNK)
+        assert r["invalid_actions"] == junk
+        assert r["steps"] == junk + 2 and r["termination"] == "stop"
+        # invalid steps repeat the pose; the one valid RotateRight changes yaw
+        assert all(p == r["trajectory"][0] for p in r["trajectory"][: junk + 1])
+        assert r["privileged"] is False
+
+
+def test_timeout_uses_preset_max_steps(tmp_path):
+    res = evaluate(
+        cfg(tmp_path / "run", agent="random", agent_options={"include_stop": "false"}, episodes=1),
+        episode_set=fake_episodes(),
+    )
+    (r,) = res.records
+    assert r["termination"] == "timeout" and r["steps"] == 250 and r["success"] is False
+    assert r["failure_mode"] in ("exploration", "planning")
+
+
+def test_policy_exception_ends_only_that_episode(tmp_path):
+    res = evaluate(cfg(tmp_path / "run", agent=f"{HERE}:RaisingPolicy"), episode_set=fake_episodes())
+    by_id = {r["episode_id"]: r for r in res.records}
+    assert by_id["ep1"]["termination"] == "error" and "policy exploded" in by_id["ep1"]["error"]
+    assert by_id["ep1"]["failure_mode"] == "error" and by_id["ep1"]["steps"] == 2
+    assert all(r["termination"] == "stop" for k, r in by_id.items() if k != "ep1")
+    assert res.summary["terminations"]["error"] == 1
+
+
+def test_env_exception_recorded(tmp_path):
+    res = evaluate(cfg(tmp_path / "run"), episode_set=fake_episodes(["a", "boom", "b"]))
+    by_id = {r["episode_id"]: r for r in res.records}
+    assert by_id["boom"]["termination"] == "error" and "simulated simulator failure" in by_id["boom"]["error"]
+    assert by_id["a"]["success"] and by_id["b"]["success"]
+
+
+def test_privileged_keys_hidden_from_plain_policy(tmp_path):
+    # the fake env is made with privileged=False for this policy, but strip defensively anyway
+    res = evaluate(cfg(tmp_path / "run", agent=f"{HERE}:PeekingPolicy"), episode_set=fake_episodes())
+    assert all(r["termination"] == "stop" for r in res.records)
+
+
+def test_bad_input_writes_nothing(tmp_path):
+    out = tmp_path / "run"
+    with pytest.raises(EvalConfigError, match="no option 'bogus'"):
+        evaluate(cfg(out, agent="forward", agent_options={"bogus": "1"}), episode_set=fake_episodes())
+    with pytest.raises(EvalConfigError, match="unknown policy 'nope'"):
+        evaluate(cfg(out, agent="nope"), episode_set=fake_episodes())
+    with pytest.raises(EvalConfigError, match="preset"):
+        evaluate(cfg(out, preset="habitat"), episode_set=fake_episodes())
+    with pytest.raises(EvalConfigError, match="--episodes"):
+        evaluate(cfg(out, episodes=0), episode_set=fake_episodes())
+    assert not out.exists()
+
+
+def test_existing_results_need_resume_and_same_config(tmp_path):
+    out = tmp_path / "run"
+    evaluate(cfg(out, episodes=2), episode_set=fake_episodes())
+    with pytest.raises(EvalConfigError, match="--resume"):
+        evaluate(cfg(out, episodes=4), episode_set=fake_episodes())
+    with pytest.raises(EvalConfigError, match="agent="):
+        evaluate(cfg(out, agent="random", episodes=4, resume=True), episode_set=fake_episodes())
+    with pytest.raises(EvalConfigError, match="seed_base="):
+        evaluate(cfg(out, seed=5, episodes=4, resume=True), episode_set=fake_episodes())
+
+
+def _truncate_after(path: Path, k: int) -> None:
+    lines = path.read_bytes().splitlines(keepends=True)
+    path.write_bytes(b"".join(lines[:k]) + lines[k][: len(lines[k]) // 2])
+
+
+def test_resume_after_kill_equals_uninterrupted(tmp_path):
+    eps = fake_episodes(n=8)
+    full = evaluate(cfg(tmp_path / "full", agent="random"), episode_set=eps)
+    part = tmp_path / "part"
+    evaluate(cfg(part, agent="random"), episode_set=eps)
+    _truncate_after(part / "episodes.jsonl", 3)
+    (part / "summary.json").unlink()
+    res = evaluate(cfg(part, agent="random", resume=True), episode_set=eps)
+    assert res.skipped == 3 and res.ran == 5
+    assert strip_times(res.records) == strip_times(full.records)
+    # the half line is gone: every line parses
+    lines = (part / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 8 and all(json.loads(x) for x in lines)
+    a = json.loads((tmp_path / "full" / "summary.json").read_text())
+    b = json.loads((part / "summary.json").read_text())
+    assert a["metrics"] == b["metrics"] and a["per_category"] == b["per_category"]
+
+
+def test_workers_spawned_match_inprocess(tmp_path):
+    eps = fake_episodes(n=6)
+    ref = evaluate(cfg(tmp_path / "w0", agent="forward"), episode_set=eps)
+    w2 = evaluate(cfg(tmp_path / "w2", agent="forward", workers=2), episode_set=eps)
+    assert strip_times(w2.records) == strip_times(ref.records)
+
+
+def test_worker_crash_is_reported_and_run_goes_on(tmp_path, capfd):
+    eps = fake_episodes(["a", "crash", "b", "c"])
+    res = evaluate(cfg(tmp_path / "run", workers=1), episode_set=eps)
+    by_id = {r["episode_id"]: r for r in res.records}
+    assert set(by_id) == {"a", "crash", "b", "c"}
+    assert by_id["crash"]["termination"] == "error"
+    assert "exit code 3" in by_id["crash"]["error"]
+    assert res.worker_crashes == 1
+    assert all(by_id[k]["success"] for k in "abc")
+    assert "died with exit code 3" in capfd.readouterr().err
+
+
+def test_worker_start_failure_is_an_error(tmp_path):
+    from vista_mani.eval.runner import WorkerStartError
+
+    with pytest.raises(WorkerStartError, match="could not start"):
+        evaluate(cfg(tmp_path / "run", env_id=f"{HERE}:NoSuchEnv-v0", workers=1), episode_set=fake_episodes())
+    assert not (tmp_path / "run" / "episodes.jsonl").exists()
+
+
+# --------------------------------------------------------------------------- the real environment
+
+MINI_N = 6
+
+
+def _real_env_or_skip():
+    pytest.importorskip("vista_mani.envs.object_nav")
+    from vista_mani.envs.episodes import EpisodeError, load_split
+
+    try:
+        return load_split("mini")
+    except EpisodeError as e:
+        pytest.skip(f"mini split not available: {e}")
+
+
+def real_cfg(out, **kw):
+    base = dict(out=out, split="mini", agent="oracle", workers=1, progress=False)
+    base.update(kw)
+    return EvalConfig(**base)
+
+
+@pytest.mark.render
+def test_real_oracle_mini_success(tmp_path):
+    es = _real_env_or_skip()
+    res = evaluate(real_cfg(tmp_path / "run"))
+    assert res.summary["episodes"] == len(es.episodes)
+    bad = [(r["episode_id"], r["termination"], r["error"]) for r in res.records if not r["success"]]
+    assert not bad
+    assert res.summary["metrics"]["success"]["mean"] == 1.0
+    assert all(r["env_success"] is True for r in res.records)
+
+
+@pytest.mark.render
+def test_real_workers_1_vs_2_identical(tmp_path):
+    _real_env_or_skip()
+    a = evaluate(real_cfg(tmp_path / "w1", agent="forward", episodes=MINI_N))
+    b = evaluate(real_cfg(tmp_path / "w2", agent="forward", episodes=MINI_N, workers=2))
+    assert strip_times(a.records) == strip_times(b.records)
+
+
+@pytest.mark.render
+def test_real_kill_and_resume(tmp_path):
+    _real_env_or_skip()
+    full = evaluate(real_cfg(tmp_path / "full", agent="random", episodes=MINI_N))
+    part = tmp_path / "part"
+    shutil.copytree(tmp_path / "full", part)
+    _truncate_after(part / "episodes.jsonl", 2)
+    (part / "summary.json").unlink()
+    res = evaluate(real_cfg(part, agent="random", episodes=MINI_N, resume=True))
+    assert res.skipped == 2 and res.ran == MINI_N - 2
+    assert strip_times(res.records) == strip_times(full.records)
+
+
+@pytest.mark.render
+def test_real_bad_policies_do_not_kill_run(tmp_path):
+    es = _real_env_or_skip()
+    g = evaluate(real_cfg(tmp_path / "g", agent=f"{HERE}:GarbagePolicy", episodes=2))
+    assert all(r["invalid_actions"] == len(GarbagePolicy.JUNK) for r in g.records)
+    victim = es.episodes[1]["id"]
+    r = evaluate(
+        real_cfg(tmp_path / "r", agent=f"{HERE}:RaisingPolicy", agent_options={"raise_on": victim}, episodes=3)
+    )
+    terms = {x["episode_id"]: x["termination"] for x in r.records}
+    assert len(terms) == 3 and terms.pop(victim) == "error"
+    assert set(terms.values()) == {"stop"}

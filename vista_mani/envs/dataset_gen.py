@@ -1,0 +1,229 @@
+"""Generate the ObjectNav episode data sets (``vista-mani datasets generate``).
+
+Per scene and target category: starts are drawn (seeded by scene and category) from the navigable 0.25 m
+lattice, yaw a multiple of 30 deg. A start is rejected, and the rejection counted by reason, when it
+cannot reach the success region (``unreachable``), is already within it or closer than
+``MIN_PATH_LENGTH`` (``degenerate``), or when the privileged shortest-path follower, run on the geometry
+alone with the real motion model, cannot reach a pose that sees the target within the preset budget
+(``follower_failed``). That last check makes the data set and the success test agree before any pixel is
+rendered.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from . import splits
+from .actions import STOP, AgentPose, next_pose
+from .episodes import data_root, load_split, validate_episode, write_split
+from .geometry import SceneGeometry, goal_field, visible_in_view
+from .oracle import ORACLE_MARGIN, FollowerGoal, ShortestPathFollower
+from .presets import get_preset
+from .scene_gen import generate_scene
+from .scene_spec import TARGET_CATEGORIES
+
+GENERATOR_VERSION = 1
+EPISODES_PER_CATEGORY = 10
+MIN_PATH_LENGTH = 0.5
+CHECK_PRESET = "cow"
+MINI_EPISODES = 12
+
+
+def _follower_check(geom, follower, goal, target_index, start: AgentPose, preset, budget: int) -> bool:
+    pose = start
+    for _ in range(budget):
+        cnt = visible_in_view(
+            geom, target_index, pose.x, pose.y, pose.yaw, pose.horizon, 224, 224, preset.vfov_deg
+        )
+        hd = geom.horizontal_distance(target_index, pose.x, pose.y)
+        visible = cnt >= 4 and hd < preset.success_distance
+        a = follower.act(goal, pose, visible)
+        if a == STOP:
+            return visible
+        new = next_pose(pose, a, step_size=preset.step_size, rotate_deg=preset.rotate_deg, look_deg=preset.look_deg)
+        if a == 0 and not geom.move_allowed(pose.x, pose.y, new.x, new.y):
+            return False
+        pose = new
+    return False
+
+
+def scene_episodes(scene_id: str, split: str) -> tuple[list[dict], dict[str, int]]:
+    """All episodes of one scene (before global ordering) and the rejection counts."""
+    preset = get_preset(CHECK_PRESET)
+    scene = generate_scene(scene_id)
+    geom = SceneGeometry(scene, preset.agent_radius, preset.camera_height)
+    follower = ShortestPathFollower(geom, step_size=preset.step_size, rotate_deg=preset.rotate_deg, look_deg=preset.look_deg)
+    lattice = geom.lattice_points()
+    rejected = {"unreachable": 0, "degenerate": 0, "follower_failed": 0, "too_few_starts": 0}
+    out = []
+    for c_idx, cat in enumerate(TARGET_CATEGORIES):
+        targets = scene.targets(cat)
+        if not targets:
+            rejected["too_few_starts"] += EPISODES_PER_CATEGORY
+            continue
+        tgt = targets[0]
+        t_idx = scene.instance_index(tgt.id)
+        field = goal_field(geom, t_idx, preset.success_distance)
+        ogoal_field = goal_field(geom, t_idx, preset.success_distance, ORACLE_MARGIN)
+        samples = geom.target_samples(t_idx)
+        center = 0.5 * (samples.min(axis=0) + samples.max(axis=0))
+        goal = FollowerGoal(ogoal_field, t_idx, center)
+        seed = int(hashlib.sha256(f"{scene_id}/{cat}/{GENERATOR_VERSION}".encode()).hexdigest()[:8], 16)
+        rng = np.random.default_rng(seed)
+        order = rng.permutation(len(lattice))
+        made = 0
+        for j in order:
+            if made == EPISODES_PER_CATEGORY:
+                break
+            x, y = (float(v) for v in lattice[j])
+            yaw = float(30 * int(rng.integers(12)))
+            d = geom.lookup(field, x, y)
+            if not math.isfinite(d):
+                rejected["unreachable"] += 1
+                continue
+            if d < MIN_PATH_LENGTH:
+                rejected["degenerate"] += 1
+                continue
+            start = AgentPose(x, y, yaw, preset.initial_horizon)
+            if not _follower_check(geom, follower, goal, t_idx, start, preset, preset.max_steps):
+                rejected["follower_failed"] += 1
+                continue
+            path = geom.shortest_path(field, x, y)
+            out.append(
+                {
+                    "id": f"{scene_id}_{cat}_{made:02d}",
+                    "scene": scene_id,
+                    "split": split,
+                    "task": "objectnav",
+                    "object_type": cat,
+                    "target_instance_id": tgt.id,
+                    "target_position": [round(float(v), 4) for v in tgt.position],
+                    "initial_position": {"x": round(x, 4), "y": round(y, 4), "z": 0.0},
+                    "initial_orientation": int(yaw),
+                    "initial_horizon": 0,
+                    "shortest_path": [{"x": round(float(p[0]), 3), "y": round(float(p[1]), 3), "z": 0.0} for p in path],
+                    "shortest_path_length": round(float(d), 4),
+                    "_order": (made, c_idx),
+                }
+            )
+            made += 1
+        if made < EPISODES_PER_CATEGORY:
+            rejected["too_few_starts"] += EPISODES_PER_CATEGORY - made
+    return out, rejected
+
+
+def _order(episodes: list[dict], scene_ids: list[str]) -> list[dict]:
+    s_pos = {s: i for i, s in enumerate(scene_ids)}
+    n_cat = len(TARGET_CATEGORIES)
+
+    def key(e):
+        r, c = e["_order"]
+        s = s_pos[e["scene"]]
+        return (r, (c - s) % n_cat, s)
+
+    ordered = sorted(episodes, key=key)
+    for e in ordered:
+        e.pop("_order")
+    return ordered
+
+
+def _scene_job(args):
+    return scene_episodes(*args)
+
+
+def generate_split(split: str, workers: int = 1, progress: bool = True) -> tuple[list[dict], dict[str, int]]:
+    ids = splits.scene_ids(split)
+    jobs = [(sid, split) for sid in ids]
+    results = []
+    if workers > 1:
+        with ProcessPoolExecutor(workers) as pool:
+            it = pool.map(_scene_job, jobs)
+            results = list(_progress(it, len(jobs), f"{split} scenes", progress))
+    else:
+        results = [_scene_job(j) for j in _progress(jobs, len(jobs), f"{split} scenes", progress)]
+    eps, rej = [], {}
+    for e, r in results:
+        eps.extend(e)
+        for k, v in r.items():
+            rej[k] = rej.get(k, 0) + v
+    eps = _order(eps, ids)
+    if split == "mini":
+        eps = eps[:MINI_EPISODES]
+    for e in eps:
+        validate_episode(e)
+    return eps, rej
+
+
+def _progress(it, total, desc, enabled):
+    if not enabled:
+        return it
+    from tqdm import tqdm
+
+    return tqdm(it, total=total, desc=desc, file=sys.stderr)
+
+
+def generate_all(split_names: list[str], root: Path | None = None, workers: int = 1) -> dict:
+    root = root or data_root()
+    task_dir = root / "objectnav"
+    manifest_path = task_dir / "manifest.json"
+    manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {"splits": {}}
+    manifest.update({"task": "objectnav", "generator_version": GENERATOR_VERSION, "check_preset": CHECK_PRESET,
+                     "episodes_per_category": EPISODES_PER_CATEGORY, "min_path_length": MIN_PATH_LENGTH})
+    for split in split_names:
+        t0 = time.time()
+        eps, rej = generate_split(split, workers=workers)
+        sha = write_split(task_dir / f"{split}.jsonl.gz", eps)
+        manifest["splits"][split] = {
+            "episodes": len(eps),
+            "scenes": len({e["scene"] for e in eps}),
+            "rejected": rej,
+            "sha256": sha,
+            "seconds": round(time.time() - t0, 1),
+        }
+        print(f"[datasets] {split}: {len(eps)} episodes, rejected {rej}, sha256 {sha[:12]}", file=sys.stderr)
+    tmp = manifest_path.with_suffix(f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, manifest_path)
+    return manifest
+
+
+def verify(split_names: list[str], root: Path | None = None) -> list[str]:
+    """Re-load every split and compare its hash with the manifest; returns a list of problems."""
+    from .episodes import load_manifest
+
+    problems = []
+    man = load_manifest("objectnav", root)
+    for split in split_names:
+        es = load_split(split, "objectnav", root)
+        want = man["splits"].get(split, {}).get("sha256")
+        if want != es.sha256:
+            problems.append(f"{es.path}: sha256 {es.sha256} does not match the manifest ({want})")
+    return problems
+
+
+ALL_SPLITS = ["train", "val", "test", "mini"]
+
+
+def generate_cli(args: argparse.Namespace) -> int:
+    names = getattr(args, "splits", None) or ALL_SPLITS
+    generate_all(names, Path(args.root) if getattr(args, "root", None) else None, workers=getattr(args, "workers", 1) or 1)
+    return 0
+
+
+def verify_cli(args: argparse.Namespace) -> int:
+    names = getattr(args, "splits", None) or ALL_SPLITS
+    problems = verify(names, Path(args.root) if getattr(args, "root", None) else None)
+    for p in problems:
+        print(p, file=sys.stderr)
+    print("ok" if not problems else f"{len(problems)} problem(s)")
+    return 1 if problems else 0

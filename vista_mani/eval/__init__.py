@@ -1,0 +1,1 @@
+"""Evaluation: episode runner, metrics, statistics and reports."""
