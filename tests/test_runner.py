@@ -35,7 +35,9 @@ class FakeNav(gym.Env):
     def __init__(self, preset="cow", split="val", privileged=False, width=None, height=None):
         self.privileged = privileged
         self.action_space = gym.spaces.Discrete(6)
-        self.observation_space = gym.spaces.Dict({})
+        self.observation_space = gym.spaces.Dict(
+            {"rgb": gym.spaces.Box(0, 255, (8, 8, 3), np.uint8)}
+        )
 
     def _obs(self):
         v = int(self.x * 40) % 256
@@ -102,7 +104,7 @@ class FakeNav(gym.Env):
 
 
 if "FakeNav-v0" not in gym.registry:
-    gym.register("FakeNav-v0", entry_point=FakeNav)
+    gym.register("FakeNav-v0", entry_point=FakeNav, disable_env_checker=True)
 FAKE_ENV = f"{__name__}:FakeNav-v0"
 HERE = __name__
 
@@ -239,7 +241,8 @@ def test_required_record_fields(tmp_path):
 
 def test_garbage_actions_counted_and_run_goes_on(tmp_path):
     res = evaluate(
-        cfg(tmp_path / "run", agent=f"{HERE}:GarbagePolicy", episodes=3), episode_set=fake_episodes()
+        cfg(tmp_path / "run", agent=f"{HERE}:GarbagePolicy", episodes=3),
+        episode_set=fake_episodes(),
     )
     assert len(res.records) == 3
     for r in res.records:
@@ -262,7 +265,9 @@ def test_timeout_uses_preset_max_steps(tmp_path):
 
 
 def test_policy_exception_ends_only_that_episode(tmp_path):
-    res = evaluate(cfg(tmp_path / "run", agent=f"{HERE}:RaisingPolicy"), episode_set=fake_episodes())
+    res = evaluate(
+        cfg(tmp_path / "run", agent=f"{HERE}:RaisingPolicy"), episode_set=fake_episodes()
+    )
     by_id = {r["episode_id"]: r for r in res.records}
     assert by_id["ep1"]["termination"] == "error" and "policy exploded" in by_id["ep1"]["error"]
     assert by_id["ep1"]["failure_mode"] == "error" and by_id["ep1"]["steps"] == 2
@@ -273,20 +278,27 @@ def test_policy_exception_ends_only_that_episode(tmp_path):
 def test_env_exception_recorded(tmp_path):
     res = evaluate(cfg(tmp_path / "run"), episode_set=fake_episodes(["a", "boom", "b"]))
     by_id = {r["episode_id"]: r for r in res.records}
-    assert by_id["boom"]["termination"] == "error" and "simulated simulator failure" in by_id["boom"]["error"]
+    assert (
+        by_id["boom"]["termination"] == "error"
+        and "simulated simulator failure" in by_id["boom"]["error"]
+    )
     assert by_id["a"]["success"] and by_id["b"]["success"]
 
 
 def test_privileged_keys_hidden_from_plain_policy(tmp_path):
     # the fake env is made with privileged=False for this policy, but strip defensively anyway
-    res = evaluate(cfg(tmp_path / "run", agent=f"{HERE}:PeekingPolicy"), episode_set=fake_episodes())
+    res = evaluate(
+        cfg(tmp_path / "run", agent=f"{HERE}:PeekingPolicy"), episode_set=fake_episodes()
+    )
     assert all(r["termination"] == "stop" for r in res.records)
 
 
 def test_bad_input_writes_nothing(tmp_path):
     out = tmp_path / "run"
     with pytest.raises(EvalConfigError, match="no option 'bogus'"):
-        evaluate(cfg(out, agent="forward", agent_options={"bogus": "1"}), episode_set=fake_episodes())
+        evaluate(
+            cfg(out, agent="forward", agent_options={"bogus": "1"}), episode_set=fake_episodes()
+        )
     with pytest.raises(EvalConfigError, match="unknown policy 'nope'"):
         evaluate(cfg(out, agent="nope"), episode_set=fake_episodes())
     with pytest.raises(EvalConfigError, match="preset"):
@@ -353,7 +365,10 @@ def test_worker_start_failure_is_an_error(tmp_path):
     from vista_mani.eval.runner import WorkerStartError
 
     with pytest.raises(WorkerStartError, match="could not start"):
-        evaluate(cfg(tmp_path / "run", env_id=f"{HERE}:NoSuchEnv-v0", workers=1), episode_set=fake_episodes())
+        evaluate(
+            cfg(tmp_path / "run", env_id=f"{HERE}:NoSuchEnv-v0", workers=1),
+            episode_set=fake_episodes(),
+        )
     assert not (tmp_path / "run" / "episodes.jsonl").exists()
 
 
@@ -417,8 +432,141 @@ def test_real_bad_policies_do_not_kill_run(tmp_path):
     assert all(r["invalid_actions"] == len(GarbagePolicy.JUNK) for r in g.records)
     victim = es.episodes[1]["id"]
     r = evaluate(
-        real_cfg(tmp_path / "r", agent=f"{HERE}:RaisingPolicy", agent_options={"raise_on": victim}, episodes=3)
+        real_cfg(
+            tmp_path / "r",
+            agent=f"{HERE}:RaisingPolicy",
+            agent_options={"raise_on": victim},
+            episodes=3,
+        )
     )
     terms = {x["episode_id"]: x["termination"] for x in r.records}
     assert len(terms) == 3 and terms.pop(victim) == "error"
     assert set(terms.values()) == {"stop"}
+
+
+# --------------------------------------------------------------------------- the command line
+
+
+def _write_fake_split(root: Path, n=4):
+    from vista_mani.envs.episodes import write_split
+
+    write_split(root / "objectnav" / "val.jsonl.gz", fake_episodes(n=n).episodes)
+
+
+def test_cli_eval_resume_and_report(tmp_path, capsys):
+    from vista_mani.cli import main
+
+    root = tmp_path / "data"
+    _write_fake_split(root)
+    out = tmp_path / "run"
+    argv = ["eval", "--env", FAKE_ENV, "--split", "val", "--agent", "random", "--agent-opt", "include_stop=no",
+            "--episodes", "3", "--workers", "0", "--out", str(out), "--dataset-root", str(root), "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "preset: **cow**" in text and "3 episodes (3 run now" in text
+    s = json.loads((out / "summary.json").read_text())
+    assert s["episodes"] == 3 and s["provenance"]["agent_options"] == {"include_stop": False}
+    assert s["provenance"]["command_line"] == ["vista-mani", *argv]
+    # same command again without --resume refuses, with it skips everything
+    assert main(argv) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main([*argv, "--resume"]) == 0
+    assert "0 run now, 3 resumed" in capsys.readouterr().out
+    assert main(["report", str(out), "--out", str(tmp_path / "report.md")]) == 0
+    assert (
+        "| run | random (include_stop=False) | cow | val | 3 |"
+        in (tmp_path / "report.md").read_text()
+    )
+
+
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        (["--agent", "nope"], "unknown policy 'nope'"),
+        (["--agent-opt", "include_stop"], "expected key=value"),
+        (["--agent-opt", "speed=3"], "no option 'speed'"),
+        (["--preset", "habitat"], "preset 'habitat'"),
+        (["--split", "nosuchsplit"], "nosuchsplit"),
+    ],
+)
+def test_cli_bad_input_exits_nonzero_without_output(tmp_path, capsys, extra, needle):
+    from vista_mani.cli import main
+
+    root = tmp_path / "data"
+    _write_fake_split(root)
+    out = tmp_path / "run"
+    argv = ["eval", "--env", FAKE_ENV, "--agent", "random", "--workers", "0", "--out", str(out),
+            "--dataset-root", str(root), "--no-progress", *extra]  # fmt: skip
+    assert main(argv) == 2
+    assert needle in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_cli_bad_episode_count(capsys):
+    from vista_mani.cli import main
+
+    with pytest.raises(SystemExit) as ei:
+        main(["eval", "--out", "x", "--episodes", "0"])
+    assert ei.value.code == 2 and "positive integer" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        ([], "eval"),
+        (["eval"], "--agent-opt"),
+        (["report"], "RUN_DIR"),
+        (["agents"], "list"),
+        (["agents", "list"], "entry-point"),
+        (["datasets"], "generate"),
+        (["datasets", "generate"], "--splits"),
+        (["datasets", "verify"], "--root"),
+    ],
+)
+def test_cli_help(capsys, argv, needle):
+    from vista_mani.cli import main
+
+    with pytest.raises(SystemExit) as ei:
+        main([*argv, "--help"])
+    assert ei.value.code == 0 and needle in capsys.readouterr().out
+
+
+def test_cli_agents_list(capsys):
+    from vista_mani.cli import main
+
+    assert main(["agents", "list"]) == 0
+    out = capsys.readouterr().out
+    assert "oracle" in out and "[privileged]" in out and "random" in out and "forward" in out
+
+
+def test_cli_datasets_delegate(monkeypatch):
+    import sys
+    import types
+
+    from vista_mani.cli import main
+
+    seen = {}
+    fake = types.ModuleType("vista_mani.envs.dataset_gen")
+    fake.generate_cli = lambda args: (
+        seen.setdefault("gen", (args.splits, args.root, args.workers)) and 0
+    )
+    fake.verify_cli = lambda args: 1
+    monkeypatch.setitem(sys.modules, "vista_mani.envs.dataset_gen", fake)
+    assert (
+        main(
+            [
+                "datasets",
+                "generate",
+                "--splits",
+                "mini",
+                "val",
+                "--root",
+                "/tmp/x",
+                "--workers",
+                "2",
+            ]
+        )
+        == 0
+    )
+    assert seen["gen"] == (["mini", "val"], "/tmp/x", 2)
+    assert main(["datasets", "verify"]) == 1

@@ -11,6 +11,7 @@ from vista_mani.agents.api import (
     Policy,
     PolicyOptionError,
     TaskSpec,
+    action_to_index,
     coerce_options,
     parse_agent_opts,
 )
@@ -33,6 +34,7 @@ __all__ = [
     "PolicyOptionError",
     "TaskSpec",
     "UnknownPolicyError",
+    "action_to_index",
     "coerce_options",
     "list_policies",
     "make_policy",

@@ -71,7 +71,14 @@ PRIVILEGED_KEYS: tuple[str, ...] = ("segmentation", "target_mask", "agent_pose",
 
 #: The RoboTHOR action names in index order (mirrors ``vista_mani.envs.actions.ACTIONS``; agents do
 #: not need the simulator installed to know them).
-ACTION_NAMES: tuple[str, ...] = ("MoveAhead", "RotateLeft", "RotateRight", "LookUp", "LookDown", "Stop")
+ACTION_NAMES: tuple[str, ...] = (
+    "MoveAhead",
+    "RotateLeft",
+    "RotateRight",
+    "LookUp",
+    "LookDown",
+    "Stop",
+)
 
 
 @dataclass(frozen=True)
@@ -126,7 +133,9 @@ class BasePolicy:
 
     def __init__(self, **options: Any) -> None:
         if options:
-            raise PolicyOptionError(f"{type(self).__name__} takes no options, got {sorted(options)}")
+            raise PolicyOptionError(
+                f"{type(self).__name__} takes no options, got {sorted(options)}"
+            )
 
     def reset(self, task: TaskSpec) -> None:
         self.task = task
@@ -138,6 +147,27 @@ class BasePolicy:
     def act_batch(self, observations: Sequence[dict]) -> list[Action]:
         """One action per observation; the default calls :meth:`act` on each in turn."""
         return [self.act(o) for o in observations]
+
+
+def action_to_index(action: Any) -> int | None:
+    """The index of a valid action, ``None`` for an invalid one (never raises).
+
+    Valid: an ``int`` (or numpy integer, or one-element integer array) in ``range(6)``, or one of
+    :data:`ACTION_NAMES` (exact spelling). Invalid: ``None``, bools, floats, other names, anything else.
+    """
+    if isinstance(action, np.ndarray):
+        if action.size != 1:
+            return None
+        action = action.reshape(-1)[0]
+    if isinstance(action, bool | np.bool_) or action is None:
+        return None
+    if isinstance(action, str | np.str_):
+        s = str(action)
+        return ACTION_NAMES.index(s) if s in ACTION_NAMES else None
+    if isinstance(action, int | np.integer):
+        i = int(action)
+        return i if 0 <= i < len(ACTION_NAMES) else None
+    return None
 
 
 class PolicyOptionError(ValueError):
@@ -180,7 +210,9 @@ def _convert(name: str, value: Any, typ: Any) -> Any:
             return float(value)
         if isinstance(typ, type) and isinstance(value, typ):
             return value
-        raise PolicyOptionError(f"option {name}={value!r}: expected {getattr(typ, '__name__', typ)}")
+        raise PolicyOptionError(
+            f"option {name}={value!r}: expected {getattr(typ, '__name__', typ)}"
+        )
     s = value.strip()
     try:
         if typ is bool:
@@ -231,7 +263,9 @@ def coerce_options(factory: Any, options: Mapping[str, Any] | None) -> dict[str,
     out: dict[str, Any] = {}
     for key, value in options.items():
         if key not in params:
-            if var_kw and not (isinstance(factory, type) and factory.__init__ is BasePolicy.__init__):
+            if var_kw and not (
+                isinstance(factory, type) and factory.__init__ is BasePolicy.__init__
+            ):
                 out[key] = value
                 continue
             accepted = ", ".join(sorted(params)) or "none"

@@ -149,5 +149,7 @@ def make_policy(spec: str, options: Mapping[str, Any] | None = None) -> Any:
     policy = factory(**kwargs)
     for meth in ("reset", "act"):
         if not callable(getattr(policy, meth, None)):
-            raise TypeError(f"policy {spec!r} built an object without a {meth}() method: {policy!r}")
+            raise TypeError(
+                f"policy {spec!r} built an object without a {meth}() method: {policy!r}"
+            )
     return policy

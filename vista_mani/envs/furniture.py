@@ -24,7 +24,7 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "shelf": ("open", "backed", "cubby", "ladder"),
     "tv_stand": ("cabinet", "legged", "open_shelf", "plinth"),
     "counter": ("cabinet", "drawers", "open_base", "plinth"),
-    "chair": ("four_leg", "slat_back", "round_leg", "armchair"),
+    "chair": ("four_leg", "armchair", "slat_back", "round_leg"),
     "dresser": ("drawers3", "drawer_grid", "legged", "tall"),
 }
 #: Furniture types whose top surfaces may carry target objects.

@@ -3,7 +3,8 @@
 Everything is derived from a :class:`~vista_mani.envs.scene_spec.SceneSpec`:
 
 * an open3d ``RaycastingScene`` over every instance's triangles (line of sight, depth-free visibility);
-* an occupancy grid (``GRID_RES`` = 5 cm) made by casting vertical rays from above (2x2 rays per cell):
+* an occupancy grid (``GRID_RES`` = 5 cm) made by casting vertical rays from above (2x2 rays per cell,
+  ceilings ignored):
   a cell is occupied when the first hit is above ``FLOOR_EPS`` (furniture, walls, objects on the floor)
   or when nothing is hit (outside the apartment);
 * the navigable mask: free cells farther than the agent radius from any occupied cell (Euclidean
@@ -88,6 +89,8 @@ class SceneGeometry:
         self.agent_radius = float(agent_radius)
         self.camera_height = float(camera_height)
         self.raycast = o3d.t.geometry.RaycastingScene()
+        # the occupancy rays come from above, so they must not see ceilings
+        self._floor_plan = o3d.t.geometry.RaycastingScene()
         self.geom_to_instance: dict[int, int] = {}
         self._tri: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         for idx, inst in enumerate(scene.instances):
@@ -95,6 +98,8 @@ class SceneGeometry:
             v = np.ascontiguousarray(v, dtype=np.float32)
             f = np.ascontiguousarray(f, dtype=np.uint32)
             gid = self.raycast.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(f))
+            if inst.category != "ceiling":
+                self._floor_plan.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(f))
             self.geom_to_instance[int(gid)] = idx
             self._tri[idx] = (v.astype(np.float64), f.astype(np.int64))
         self._gid_lut = np.full(max(self.geom_to_instance) + 2, -1, dtype=np.int64)
@@ -126,7 +131,7 @@ class SceneGeometry:
             rays = np.zeros((h * w, 6), dtype=np.float32)
             rays[:, 0], rays[:, 1], rays[:, 2] = x.ravel(), y.ravel(), top
             rays[:, 5] = -1.0
-            hit = self.raycast.cast_rays(o3d.core.Tensor(rays))
+            hit = self._floor_plan.cast_rays(o3d.core.Tensor(rays))
             t = hit["t_hit"].numpy()
             z = top - t
             occ |= ((~np.isfinite(t)) | (z > FLOOR_EPS)).reshape(h, w)

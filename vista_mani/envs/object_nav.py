@@ -20,7 +20,7 @@ from .geometry import SceneGeometry, goal_field, scene_geometry
 from .oracle import ORACLE_MARGIN, FollowerGoal, ShortestPathFollower
 from .presets import Preset, get_preset
 from .scene_builder import build_scene_actors
-from .scene_gen import generate_scene
+from .scenes import get_scene
 from .scene_spec import SceneSpec
 
 MIN_TARGET_PIXELS_224 = 10
@@ -104,13 +104,16 @@ class VistaObjectNavEnv(BaseEnv):
         height: int | None = None,
         robot_uids: str = "vista_camera_agent",
         control_mode: str | None = "discrete",
+        episodes: list[dict] | None = None,
         **kwargs,
     ):
         self.preset = get_preset(preset).with_resolution(width, height)
         self.split = split
         self.privileged = bool(privileged)
         self.discrete = control_mode in (None, "discrete")
-        self._episode_set = None
+        self._episode_set = (
+            None if episodes is None else episodes_mod.EpisodeSet(split, self.TASK, list(episodes), "custom", "<kwargs>")
+        )
         self._pending: list[dict] | None = None
         self._loaded_scene_ids: list[str] | None = None
         self._states: list[_EpisodeState] = []
@@ -196,7 +199,7 @@ class VistaObjectNavEnv(BaseEnv):
     def _load_scene(self, options: dict):
         if self._pending is None:  # BaseEnv.__init__ resets before our reset() ran
             self._pending = self._episodes_for_reset(2022, {})
-        self._scenes = [generate_scene(e["scene"]) for e in self._pending]
+        self._scenes = [get_scene(e["scene"]) for e in self._pending]
         self._seg_luts = build_scene_actors(self.scene, self._scenes)
         self._loaded_scene_ids = [e["scene"] for e in self._pending]
 

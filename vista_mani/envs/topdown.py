@@ -8,7 +8,7 @@ from functools import lru_cache
 import numpy as np
 
 from .geometry import scene_geometry
-from .scene_gen import generate_scene
+from .scenes import get_scene
 
 _ROOM_TINT = {
     "living_room": (236, 226, 205),
@@ -40,7 +40,7 @@ class TopDown:
 @lru_cache(maxsize=16)
 def topdown_map(scene_id: str, scale: int = 2, agent_radius: float = 0.18, camera_height: float = 0.88) -> TopDown:
     """Rooms tinted by type, obstacles dark grey, non-navigable free space light grey."""
-    scene = generate_scene(scene_id)
+    scene = get_scene(scene_id)
     geom = scene_geometry(scene.to_json(), agent_radius, camera_height)
     h, w = geom.frame.shape
     img = np.full((h, w, 3), 255, dtype=np.uint8)

@@ -220,7 +220,9 @@ def sort_records(records: Iterable[dict], order: Sequence[str] | None) -> list[d
             continue
         seen.add(eid)
         unique.append(r)
-    return sorted(unique, key=lambda r: (rank.get(str(r["episode_id"]), len(rank)), str(r["episode_id"])))
+    return sorted(
+        unique, key=lambda r: (rank.get(str(r["episode_id"]), len(rank)), str(r["episode_id"]))
+    )
 
 
 # --------------------------------------------------------------------------- provenance
@@ -418,9 +420,7 @@ def render_summary_md(summary: Mapping[str, Any]) -> str:
             {"category": c, "episodes": v.get("episodes"), **{k: v["metrics"].get(k) for k in cols}}
             for c, v in per_cat.items()
         ]
-        lines.append(
-            _relabel(stats.format_table(rows, ["category", "episodes", *cols]), cols)
-        )
+        lines.append(_relabel(stats.format_table(rows, ["category", "episodes", *cols]), cols))
     tax = summary.get("failure_taxonomy", {})
     if tax:
         lines += ["## Failure taxonomy", ""]

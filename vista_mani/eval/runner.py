@@ -53,7 +53,13 @@ from typing import Any
 
 import numpy as np
 
-from vista_mani.agents.api import ACTION_NAMES, PRIVILEGED_KEYS, PolicyOptionError, TaskSpec
+from vista_mani.agents.api import (
+    ACTION_NAMES,
+    PRIVILEGED_KEYS,
+    PolicyOptionError,
+    TaskSpec,
+    action_to_index,
+)
 from vista_mani.agents.registry import (
     UnknownPolicyError,
     coerce_options,
@@ -195,26 +201,6 @@ def _scalar(info: Mapping[str, Any], key: str, default: Any = None) -> Any:
     return v[0].item() if v.size else default
 
 
-def _to_action_index(action: Any) -> int | None:
-    """Index for a valid action, ``None`` for anything else (an invalid action)."""
-    from vista_mani.envs.actions import InvalidActionError, action_index
-
-    if action is None:
-        return None
-    if isinstance(action, np.ndarray) and action.size == 1:
-        action = action.reshape(-1)[0]
-    if isinstance(action, np.integer):
-        action = int(action)
-    elif isinstance(action, np.str_):
-        action = str(action)
-    try:
-        return action_index(action)
-    except InvalidActionError:
-        return None
-    except Exception:  # unhashable, weird objects: still just an invalid action
-        return None
-
-
 class EpisodeRunner:
     """Owns one environment and one policy; runs episodes one at a time."""
 
@@ -314,7 +300,7 @@ class EpisodeRunner:
             except Exception as e:
                 termination, error = "error", "policy.act raised: " + _short_traceback(e)
                 break
-            idx = _to_action_index(action)
+            idx = action_to_index(action)
             steps += 1
             if idx is None:
                 invalid += 1
@@ -441,7 +427,9 @@ def base_record(ep: dict, index: int, s: WorkerSetup, seed: int) -> dict:
     }
 
 
-def error_metrics(ep: dict, traj: Sequence[Sequence[float]], geo: Sequence[float], steps: int) -> dict:
+def error_metrics(
+    ep: dict, traj: Sequence[Sequence[float]], geo: Sequence[float], steps: int
+) -> dict:
     """Metrics for an episode that could not be scored normally (reset failed, worker died, metric
     inputs broken): no success, SPL 0, soft SPL 0, the last known geodesic distance (else the
     episode's shortest-path length), the trajectory length walked so far."""
@@ -467,7 +455,10 @@ def crash_record(ep: dict, index: int, s: WorkerSetup, message: str) -> dict:
     m = error_metrics(ep, [], [], 0)
     rec.update(
         {
-            **{k: m[k] for k in ("success", "spl", "soft_spl", "distance_to_goal", "oracle_success")},
+            **{
+                k: m[k]
+                for k in ("success", "spl", "soft_spl", "distance_to_goal", "oracle_success")
+            },
             "trajectory_length": 0.0,
             "steps": 0,
             "termination": "error",
@@ -648,7 +639,7 @@ def _load_episodes(config: EvalConfig) -> Any:
         raise EvalConfigError(f"cannot load episode splits: {e}") from e
     try:
         if config.dataset_root is not None:
-            return load_split(config.split, root=config.dataset_root)
+            return load_split(config.split, root=Path(config.dataset_root))
         return load_split(config.split)
     except (KeyError, FileNotFoundError, ValueError) as e:
         raise EvalConfigError(f"--split {config.split!r}: {e}") from e

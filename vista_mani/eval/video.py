@@ -84,7 +84,9 @@ class MapPainter:
             pts = np.asarray(self.traj, dtype=np.int32).reshape(-1, 1, 2)
             cv2.polylines(img, [pts], False, TRAJ_COLOR, 2, cv2.LINE_AA)
         if self.target_px is not None:
-            cv2.circle(img, tuple(int(v) for v in self.target_px), r + 2, TARGET_COLOR, 2, cv2.LINE_AA)
+            cv2.circle(
+                img, tuple(int(v) for v in self.target_px), r + 2, TARGET_COLOR, 2, cv2.LINE_AA
+            )
         if pose is not None and self.traj:
             c = self.traj[-1]
             yaw = math.radians(float(pose[3]))
@@ -95,7 +97,9 @@ class MapPainter:
         return img
 
 
-def compose_frame(rgb: np.ndarray, map_img: np.ndarray | None, caption: str | None = None) -> np.ndarray:
+def compose_frame(
+    rgb: np.ndarray, map_img: np.ndarray | None, caption: str | None = None
+) -> np.ndarray:
     """RGB view on the left, map on the right (same height), optional caption; padded for ffmpeg."""
     import cv2
 
@@ -136,7 +140,9 @@ class EpisodeVideo:
         self._painter: MapPainter | None = None
         self.frames = 0
 
-    def add(self, rgb: np.ndarray, pose: Sequence[float] | None, caption: str | None = None) -> None:
+    def add(
+        self, rgb: np.ndarray, pose: Sequence[float] | None, caption: str | None = None
+    ) -> None:
         import imageio.v2 as imageio
 
         view = _as_rgb(rgb)

@@ -1,0 +1,311 @@
+"""The ``vista-mani`` command line.
+
+    vista-mani eval --env VistaObjectNav-v1 --split val --agent oracle --episodes 100 --workers 2 \\
+        --out runs/oracle-val [--preset cow] [--seed 0] [--resume] [--video] [--agent-opt k=v ...]
+    vista-mani report runs/oracle-val runs/random-val --out docs/report.md
+    vista-mani agents list
+    vista-mani datasets generate [--splits val mini] [--root DIR] [--workers N]
+    vista-mani datasets verify [--splits val] [--root DIR]
+
+Exit status: 0 on success, 1 when a run or check fails, 2 for bad input (the message names the
+option, file or field and the value; nothing is half written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+EXIT_FAIL = 1
+EXIT_USAGE = 2
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Show defaults, but not the uninformative ones (None, False, empty lists)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        d = action.default
+        if d is None or d is False or d == [] or d is argparse.SUPPRESS:
+            return action.help or ""
+        return super()._get_help_string(action) or ""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
+    return v
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
+    return v
+
+
+def _error(prog: str, msg: str, code: int) -> int:
+    print(f"{prog}: error: {msg}", file=sys.stderr)
+    return code
+
+
+# --------------------------------------------------------------------------- handlers
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from vista_mani.agents.api import parse_agent_opts
+    from vista_mani.eval import results as R
+    from vista_mani.eval.runner import EvalConfig, EvalConfigError, WorkerStartError, evaluate
+
+    prog = "vista-mani eval"
+    try:
+        options = parse_agent_opts(args.agent_opt)
+    except ValueError as e:
+        return _error(prog, str(e), EXIT_USAGE)
+    config = EvalConfig(
+        out=args.out,
+        env_id=args.env,
+        split=args.split,
+        agent=args.agent,
+        agent_options=options,
+        episodes=args.episodes,
+        workers=args.workers,
+        preset=args.preset,
+        seed=args.seed,
+        resume=args.resume,
+        video=args.video,
+        width=args.width,
+        height=args.height,
+        dataset_root=args.dataset_root,
+        progress=not args.no_progress,
+        command_line=getattr(args, "argv", None),
+    )
+    try:
+        res = evaluate(config)
+    except (EvalConfigError, R.ResultsError) as e:
+        return _error(prog, str(e), EXIT_USAGE)
+    except WorkerStartError as e:
+        return _error(prog, str(e), EXIT_FAIL)
+    except KeyboardInterrupt:
+        print(
+            f"\n{prog}: interrupted; finished episodes are in {args.out}/episodes.jsonl "
+            "(continue with --resume)",
+            file=sys.stderr,
+        )
+        return 130
+    print((res.out / R.SUMMARY_MD).read_text(encoding="utf-8"))
+    print(
+        f"{res.summary['episodes']} episodes ({res.ran} run now, {res.skipped} resumed, "
+        f"{res.errors} errors, {res.worker_crashes} worker crashes) -> {res.out}"
+    )
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from vista_mani.eval import results as R
+    from vista_mani.eval.report import build_report
+
+    try:
+        text = build_report(args.run_dirs, title=args.title)
+    except R.ResultsError as e:
+        return _error("vista-mani report", str(e), EXIT_USAGE)
+    if args.out:
+        R.atomic_write_text(args.out, text)
+        print(f"wrote {args.out}")
+    else:
+        print(text)
+    return 0
+
+
+def cmd_agents_list(args: argparse.Namespace) -> int:
+    from vista_mani.agents.registry import list_policies, resolve_policy
+
+    for name, where in list_policies().items():
+        flag = ""
+        try:
+            flag = " [privileged]" if getattr(resolve_policy(name), "privileged", False) else ""
+        except Exception as e:  # a broken third-party entry point is listed, not fatal
+            flag = f" [cannot load: {e}]"
+        print(f"{name:<16} {where}{flag}")
+    return 0
+
+
+def _datasets(args: argparse.Namespace, fn_name: str) -> int:
+    prog = f"vista-mani datasets {args.datasets_cmd}"
+    try:
+        dataset_gen = importlib.import_module("vista_mani.envs.dataset_gen")
+    except ImportError as e:
+        return _error(prog, f"the data set generator is not available ({e})", EXIT_FAIL)
+    fn = getattr(dataset_gen, fn_name, None)
+    if fn is None:
+        return _error(prog, f"vista_mani.envs.dataset_gen has no {fn_name}()", EXIT_FAIL)
+    try:
+        rc = fn(args)
+    except (KeyError, ValueError, FileNotFoundError) as e:
+        return _error(prog, str(e), EXIT_USAGE)
+    return int(rc or 0)
+
+
+def cmd_datasets_generate(args: argparse.Namespace) -> int:
+    return _datasets(args, "generate_cli")
+
+
+def cmd_datasets_verify(args: argparse.Namespace) -> int:
+    return _datasets(args, "verify_cli")
+
+
+# --------------------------------------------------------------------------- parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    fmt = _HelpFormatter
+    p = argparse.ArgumentParser(
+        prog="vista-mani",
+        description="RoboTHOR-style object-navigation benchmark on ManiSkill3/SAPIEN.",
+        formatter_class=fmt,
+    )
+    from vista_mani import __version__
+
+    p.add_argument("--version", action="version", version=f"vista-mani {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    e = sub.add_parser(
+        "eval",
+        help="evaluate a policy on an episode split",
+        description="Evaluate a policy on the first N episodes of a split. Writes OUT/episodes.jsonl "
+        "(one line per finished episode), OUT/summary.json and OUT/summary.md "
+        "(and OUT/videos/*.mp4 with --video).",
+        formatter_class=fmt,
+    )
+    e.add_argument("--env", default="VistaObjectNav-v1", help="environment id")
+    e.add_argument("--split", default="val", help="episode split (train, val, test, mini)")
+    e.add_argument(
+        "--agent",
+        default="oracle",
+        help="policy: a registered name (see `vista-mani agents list`), module.path:ClassName, "
+        "or an entry point in group vista_mani.agents",
+    )
+    e.add_argument(
+        "--agent-opt",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="policy constructor option, repeatable; converted to the constructor's type",
+    )
+    e.add_argument(
+        "--episodes",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="run the first N episodes in the split's fixed order (default: all)",
+    )
+    e.add_argument(
+        "--workers",
+        type=_nonneg_int,
+        default=1,
+        metavar="W",
+        help="worker processes (each single-threaded, one env each); 0 = run in this process",
+    )
+    e.add_argument("--out", required=True, metavar="DIR", help="run directory")
+    e.add_argument("--preset", default="cow", help="frozen protocol preset: cow or challenge")
+    e.add_argument(
+        "--seed", type=int, default=0, help="base seed; per-episode seeds derive from it and the id"
+    )
+    e.add_argument(
+        "--resume",
+        action="store_true",
+        help="skip episodes already in OUT/episodes.jsonl (same configuration required)",
+    )
+    e.add_argument(
+        "--video",
+        action="store_true",
+        help="write OUT/videos/<episode>.mp4: RGB view + top-down map",
+    )
+    e.add_argument(
+        "--width", type=_positive_int, default=None, help="image width (default: the preset's)"
+    )
+    e.add_argument(
+        "--height", type=_positive_int, default=None, help="image height (default: the preset's)"
+    )
+    e.add_argument(
+        "--dataset-root",
+        default=None,
+        metavar="DIR",
+        help="data set root (default: the packaged data sets, or $VISTA_MANI_DATA)",
+    )
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e.set_defaults(func=cmd_eval)
+
+    r = sub.add_parser(
+        "report",
+        help="compare finished runs in one Markdown report",
+        description="Build a Markdown report (overview with 95 % CIs, per category, failure "
+        "taxonomy, provenance) from the summary.json of each run directory.",
+        formatter_class=fmt,
+    )
+    r.add_argument(
+        "run_dirs", nargs="+", metavar="RUN_DIR", help="run directories of `vista-mani eval`"
+    )
+    r.add_argument(
+        "--out",
+        default=None,
+        metavar="FILE",
+        help="write the report to FILE (atomically) instead of printing it",
+    )
+    r.add_argument("--title", default="vista-mani results", help="report title")
+    r.set_defaults(func=cmd_report)
+
+    a = sub.add_parser("agents", help="policies", description="Inspect the policy registry.", formatter_class=fmt)  # fmt: skip
+    asub = a.add_subparsers(dest="agents_cmd", metavar="SUBCOMMAND", required=True)
+    al = asub.add_parser(
+        "list",
+        help="list registered policies and entry points",
+        description="List registered policies and those exposed through the vista_mani.agents "
+        "entry-point group.",
+        formatter_class=fmt,
+    )
+    al.set_defaults(func=cmd_agents_list)
+
+    d = sub.add_parser("datasets", help="episode data sets", description="Generate or verify the episode data sets.", formatter_class=fmt)  # fmt: skip
+    dsub = d.add_subparsers(dest="datasets_cmd", metavar="SUBCOMMAND", required=True)
+    dg = dsub.add_parser(
+        "generate",
+        help="generate the episode data sets (deterministic)",
+        description="Generate RoboTHOR-format episode data sets and their manifest.",
+        formatter_class=fmt,
+    )
+    dg.add_argument("--splits", nargs="+", default=None, metavar="SPLIT", help="splits to generate (default: all)")  # fmt: skip
+    dg.add_argument("--root", default=None, metavar="DIR", help="output root (default: the packaged data directory)")  # fmt: skip
+    dg.add_argument("--workers", type=_positive_int, default=1, help="worker processes")
+    dg.set_defaults(func=cmd_datasets_generate)
+    dv = dsub.add_parser(
+        "verify",
+        help="re-check data sets against their manifest",
+        description="Reload the data sets, re-validate every episode and compare hashes with the "
+        "manifest.",
+        formatter_class=fmt,
+    )
+    dv.add_argument("--splits", nargs="+", default=None, metavar="SPLIT", help="splits to verify (default: all)")  # fmt: skip
+    dv.add_argument("--root", default=None, metavar="DIR", help="data set root")
+    dv.set_defaults(func=cmd_datasets_verify)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(argv)
+    args.argv = ["vista-mani", *argv]
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,19 @@
+"""Scene lookup: procedural scenes by id, plus user-registered custom scenes (tests, hand-made layouts)."""
+
+from __future__ import annotations
+
+from .scene_gen import generate_scene
+from .scene_spec import SceneSpec
+
+_CUSTOM: dict[str, SceneSpec] = {}
+
+
+def register_scene(spec: SceneSpec) -> None:
+    """Make ``spec`` resolvable by its ``scene_id`` (overrides a procedural scene of the same id)."""
+    _CUSTOM[spec.scene_id] = spec
+
+
+def get_scene(scene_id: str) -> SceneSpec:
+    if scene_id in _CUSTOM:
+        return _CUSTOM[scene_id]
+    return generate_scene(scene_id)
