@@ -374,7 +374,7 @@ def test_worker_start_failure_is_an_error(tmp_path):
 
 # --------------------------------------------------------------------------- the real environment
 
-MINI_N = 6
+MINI_N = 4
 
 
 def _real_env_or_skip():

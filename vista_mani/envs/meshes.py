@@ -206,20 +206,35 @@ def unit_mesh(name: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 # ----------------------------------------------------------------------------- triangles
+@lru_cache(maxsize=8)
+def _unit_primitive(shape: str) -> tuple[np.ndarray, np.ndarray]:
+    if shape == "box":
+        return box_mesh(1.0, 1.0, 1.0)
+    if shape == "cylinder":  # radius 1, z in [-0.5, 0.5]
+        return lathe_mesh(np.array([(0.0, -0.5), (1.0, -0.5), (1.0, 0.5), (0.0, 0.5)]))
+    p = _sphere_profile()
+    p[0, 0] = p[-1, 0] = 0.0
+    return lathe_mesh(p)
+
+
 def part_triangles(part: Part) -> tuple[np.ndarray, np.ndarray]:
-    """Triangles ``(V (n,3) float64, F (m,3) int32)`` of ``part`` in the PART frame, size applied."""
-    if part.shape == "box":
-        return box_mesh(*part.size)
-    if part.shape == "cylinder":
-        r, length = part.size
-        prof = np.array([(0.0, -length / 2), (r, -length / 2), (r, length / 2), (0.0, length / 2)])
-        return lathe_mesh(prof)
-    if part.shape == "sphere":
-        p = _sphere_profile() * part.size[0]
-        p[0, 0] = p[-1, 0] = 0.0
-        return lathe_mesh(p)
-    v, f = unit_mesh(part.mesh)
-    return v * np.asarray(part.size, dtype=np.float64), f
+    """Triangles ``(V (n,3) float64, F (m,3) int32)`` of ``part`` in the PART frame, size applied.
+
+    Closed, outward-oriented meshes (box: 8 vertices; cylinder/sphere: 24 segments around the axis).
+    The returned arrays are fresh copies (safe to modify).
+    """
+    if part.shape == "mesh":
+        v, f = unit_mesh(part.mesh)
+        scale = np.asarray(part.size, dtype=np.float64)
+    else:
+        v, f = _unit_primitive(part.shape)
+        if part.shape == "box":
+            scale = np.asarray(part.size, dtype=np.float64)
+        elif part.shape == "cylinder":
+            scale = np.array([part.size[0], part.size[0], part.size[1]], dtype=np.float64)
+        else:
+            scale = np.full(3, float(part.size[0]))
+    return v * scale, f.copy()
 
 
 def _transform(v: np.ndarray, m: np.ndarray) -> np.ndarray:

@@ -169,6 +169,8 @@ class VistaObjectNavEnv(BaseEnv):
         if scene_ids != self._loaded_scene_ids:
             options["reconfigure"] = True
         options.pop("episode", None)
+        if seed is not None and not np.iterable(seed):
+            gym.Env.reset(self, seed=int(seed))  # seeds self.np_random, as gymnasium's contract expects
         return super().reset(seed=seed, options=options)
 
     # ------------------------------------------------------------ lifecycle
@@ -343,10 +345,10 @@ class VistaObjectNavEnv(BaseEnv):
             info = self.get_info()
         f = self._frame
         dev = self.device
-        obs = {
-            "rgb": f["rgb"],
-            "depth": f["depth"],
-            "intrinsics": f["intrinsics"],
+        obs = {  # fresh tensors every call: callers keep what they are given (gymnasium's contract)
+            "rgb": f["rgb"].clone(),
+            "depth": f["depth"].clone(),
+            "intrinsics": f["intrinsics"].clone(),
             "camera_pose": torch.tensor(
                 np.stack([self.camera_to_body(s.pose.horizon) for s in self._states]), device=dev
             ),
@@ -355,9 +357,9 @@ class VistaObjectNavEnv(BaseEnv):
         if self.privileged:
             seg = f["segmentation"]
             tgt = torch.tensor([s.target_index + 1 for s in self._states], device=dev)
-            obs["segmentation"] = seg
+            obs["segmentation"] = seg.clone()
             obs["target_mask"] = seg == tgt[:, None, None]
-            obs["agent_pose"] = info["agent_pose"]
+            obs["agent_pose"] = info["agent_pose"].clone()
             obs["oracle_action"] = torch.tensor(self.oracle_actions(info), dtype=torch.int64, device=dev)
         return obs
 

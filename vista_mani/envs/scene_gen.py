@@ -275,11 +275,11 @@ def _structure(room: Room, cell, W, H, doors: list[Door], wall_h: float, start: 
     insts = []
     fx0, fy0, fx1, fy1 = x0 - t["W"], y0 - t["S"], x1 + t["E"], y1 + t["N"]
     floor_part = Part(
-        "box", (fx1 - fx0, fy1 - fy0, FLOOR_T), (0.0, 0.0, -FLOOR_T / 2), color=room.floor_color,
+        "box", _r((fx1 - fx0, fy1 - fy0, FLOOR_T)), (0.0, 0.0, -FLOOR_T / 2), color=room.floor_color,
         material="wood" if room.floor_texture == "wood" else "matte", texture=room.floor_texture,
     )
     floor_id = f"floor_{room.id.split('_')[1]}"
-    insts.append(Instance(floor_id, "structure", "floor", ((fx0 + fx1) / 2, (fy0 + fy1) / 2, 0.0), 0.0, (floor_part,), room=room.id))
+    insts.append(Instance(floor_id, "structure", "floor", _r(((fx0 + fx1) / 2, (fy0 + fy1) / 2, 0.0)), 0.0, (floor_part,), room=room.id))
     sides = {
         # side: (axis of the wall, fixed coordinate of the wall centre, span along the wall)
         "S": ("x", y0 - t["S"] / 2, (x0 - t["W"], x1 + t["E"])),
@@ -581,6 +581,7 @@ class _Ctx:
     floor_rects: dict[str, list[Rect]]
     on_surface: dict[tuple[str, float], list[Rect]]  # (support id, surface z) -> placed target rects (surface frame)
     zones: dict[str, list[Rect]]
+    surfaces: dict[str, list[fur.Surface]]
 
 
 def _obj_bounds(parts):
@@ -687,7 +688,7 @@ def _place_target(ctx: _Ctx, cat: str) -> Instance | None:
     for r in ctx.rooms:
         rooms_by_type.setdefault(r.type, []).append(r)
     room_of = {r.id: r for r in ctx.rooms}
-    surfaces = {p.inst.id: fur.support_surfaces(p.inst) for p in ctx.furniture}
+    surfaces = ctx.surfaces
     first_size = None
     for size_try in range(3):
         parts, attrs = build_target(cat, ctx.rng, size=first_size)
@@ -764,7 +765,8 @@ def _generate(scene_id: str, split: str, seed: int, attempt: int) -> SceneSpec:
     placed: list[Placed] = []
     for r in rooms:
         placed += _place_furniture(rng, r, doors, navs[r.id], style, variants, counters, studio=len(rooms) == 1)
-    ctx = _Ctx(rng, rooms, placed, navs, {}, {}, {r.id: _door_zones(r, doors) for r in rooms})
+    ctx = _Ctx(rng, rooms, placed, navs, {}, {}, {r.id: _door_zones(r, doors) for r in rooms},
+               {p.inst.id: fur.support_surfaces(p.inst) for p in placed})
     targets = []
     for cat in _TARGET_ORDER:
         inst = _place_target(ctx, cat)

@@ -75,7 +75,7 @@ class MapPainter:
         img = self.base.copy()
         r = max(2, img.shape[0] // 60)
         if self.path_px is not None and len(self.path_px) > 1:
-            cv2.polylines(img, [self.path_px.reshape(-1, 1, 2)], False, PATH_COLOR, 1, cv2.LINE_AA)
+            cv2.polylines(img, [self.path_px.reshape(-1, 1, 2)], False, PATH_COLOR, 2, cv2.LINE_AA)
         if pose is not None:
             p = tuple(int(v) for v in self._px([pose[:2]])[0])
             if not self.traj or self.traj[-1] != p:
