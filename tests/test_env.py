@@ -106,3 +106,16 @@ def test_no_segmentation_without_privilege():
         check_env(_NoSpec(e), skip_render_check=True)
     finally:
         e.close()
+
+
+def test_reconfigure_only_when_scene_changes(env):
+    from vista_mani.envs.scenes import register_scene
+
+    register_scene(handmade_scene("hand_001"))
+    _, info = env.reset(seed=0, options={"episode": handmade_episode()})
+    _, info = env.reset(seed=1, options={"episode": handmade_episode(x=3.5, y=1.0)})
+    assert not info["reconfigure"]
+    _, info = env.reset(seed=1, options={"episode": handmade_episode(scene_id="hand_001")})
+    assert info["reconfigure"]
+    _, info = env.reset(seed=1, options={"episode": handmade_episode(scene_id="hand_001", x=3.5, y=1.0)})
+    assert not info["reconfigure"]

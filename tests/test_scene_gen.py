@@ -20,7 +20,13 @@ from vista_mani.envs.scene_gen import (
     rect_inside,
     rects_overlap,
 )
-from vista_mani.envs.scene_spec import FURNITURE_TYPES, ROOM_TYPES, TARGET_CATEGORIES, Part, SceneSpec
+from vista_mani.envs.scene_spec import (
+    FURNITURE_TYPES,
+    ROOM_TYPES,
+    TARGET_CATEGORIES,
+    Part,
+    SceneSpec,
+)
 
 ALL_IDS = [sid for sp in ("train", "val", "test") for sid in splits.scene_ids(sp)]
 TOL = 1e-4
@@ -32,7 +38,11 @@ def all_scenes() -> list[SceneSpec]:
 
 
 def test_split_sizes_and_ids():
-    assert {k: len(splits.scene_ids(k)) for k in splits.SPLITS} == {"train": 60, "val": 15, "test": 10}
+    assert {k: len(splits.scene_ids(k)) for k in splits.SPLITS} == {
+        "train": 60,
+        "val": 15,
+        "test": 10,
+    }
     assert splits.scene_ids("mini") == ["val_000", "val_001"]
     assert splits.scene_ids("val")[3] == "val_003"
     with pytest.raises(ValueError):
@@ -41,10 +51,16 @@ def test_split_sizes_and_ids():
 
 def test_seeds_disjoint_and_styles_held_out():
     seeds = {sp: {splits.scene_seed(s) for s in splits.scene_ids(sp)} for sp in splits.SPLITS}
-    assert not seeds["train"] & seeds["val"] and not seeds["train"] & seeds["test"] and not seeds["val"] & seeds["test"]
+    assert (
+        not seeds["train"] & seeds["val"]
+        and not seeds["train"] & seeds["test"]
+        and not seeds["val"] & seeds["test"]
+    )
     train = set(splits.split_styles("train"))
     train_colors = set().union(*(styles.style_colors(styles.get_style(n)) for n in train))
-    train_variants = {(t, v) for n in train for t, vs in styles.get_style(n).variants.items() for v in vs}
+    train_variants = {
+        (t, v) for n in train for t, vs in styles.get_style(n).variants.items() for v in vs
+    }
     for sp in ("val", "test", "mini"):
         held = set(splits.split_styles(sp))
         assert held and not held & train
@@ -63,7 +79,9 @@ def test_scene_styles_follow_split(all_scenes):
         assert s.style in splits.split_styles(s.split)
         for inst in s.instances:
             if inst.kind == "furniture":
-                assert inst.attributes["variant"] in styles.get_style(s.style).variants[inst.category]
+                assert (
+                    inst.attributes["variant"] in styles.get_style(s.style).variants[inst.category]
+                )
 
 
 @pytest.mark.parametrize("sid", ["train_000", "train_017", "val_000", "val_009", "test_004"])
@@ -133,7 +151,11 @@ def test_furniture_footprints(all_scenes):
             assert not any(rects_overlap(ra.grow(-TOL), w) for w in walls), (s.scene_id, a.id)
         for i in range(len(rects)):
             for j in range(i + 1, len(rects)):
-                assert not rects_overlap(rects[i].grow(-TOL), rects[j]), (s.scene_id, furn[i].id, furn[j].id)
+                assert not rects_overlap(rects[i].grow(-TOL), rects[j]), (
+                    s.scene_id,
+                    furn[i].id,
+                    furn[j].id,
+                )
         # doorways keep a clear zone on both sides
         for d in s.doors:
             zone = (
@@ -158,7 +180,9 @@ def test_targets_placement(all_scenes):
                 assert abs(v[:, 2].min()) < TOL
                 r = footprint(t)
                 assert rect_inside(r, room.bounds, FLOOR_TARGET_GAP - TOL), (s.scene_id, t.id)
-                assert not any(rects_overlap(r, footprint(f), FLOOR_TARGET_GAP - 1e-3) for f in furn), (s.scene_id, t.id)
+                assert not any(
+                    rects_overlap(r, footprint(f), FLOOR_TARGET_GAP - 1e-3) for f in furn
+                ), (s.scene_id, t.id)
                 floor_targets.append(r)
             else:
                 sup = s.instance(t.support)
@@ -226,7 +250,9 @@ def test_navigable(all_scenes):
         X, Y = np.meshgrid(xs, ys, indexing="ij")
         free = np.zeros_like(X, dtype=bool)
         for r in s.rooms:
-            free |= (X >= r.bounds[0]) & (X <= r.bounds[2]) & (Y >= r.bounds[1]) & (Y <= r.bounds[3])
+            free |= (
+                (X >= r.bounds[0]) & (X <= r.bounds[2]) & (Y >= r.bounds[1]) & (Y <= r.bounds[3])
+            )
         for d in s.doors:
             if d.axis == "x":
                 free |= (np.abs(X - d.center[0]) <= d.width / 2) & (np.abs(Y - d.center[1]) <= 0.1)
@@ -240,7 +266,9 @@ def test_navigable(all_scenes):
         main = np.argmax(np.bincount(lab.ravel())[1:]) + 1
         comp = lab == main
         for r in s.rooms:
-            inside = (X >= r.bounds[0]) & (X <= r.bounds[2]) & (Y >= r.bounds[1]) & (Y <= r.bounds[3])
+            inside = (
+                (X >= r.bounds[0]) & (X <= r.bounds[2]) & (Y >= r.bounds[1]) & (Y <= r.bounds[3])
+            )
             assert np.any(comp & inside), (s.scene_id, r.id)
         for t in s.targets():
             near = (X - t.position[0]) ** 2 + (Y - t.position[1]) ** 2 <= 1.0
@@ -251,7 +279,11 @@ def test_priors_are_data():
     for cat in TARGET_CATEGORIES:
         assert PLACEMENT_PRIORS[cat]
         for room_type, support, w in PLACEMENT_PRIORS[cat]:
-            assert room_type in ROOM_TYPES and (support == "floor" or support in FURNITURE_TYPES) and w > 0
+            assert (
+                room_type in ROOM_TYPES
+                and (support == "floor" or support in FURNITURE_TYPES)
+                and w > 0
+            )
 
 
 def test_part_triangles(all_scenes):
@@ -286,7 +318,9 @@ def test_unit_meshes_watertight(name):
 
 def test_primitive_geometry_matches_size():
     v, _ = meshes.part_triangles(Part("cylinder", (0.1, 0.5)))
-    assert np.allclose(v.min(0), [-0.1, -0.1, -0.25], atol=1e-3) and np.allclose(v.max(0), [0.1, 0.1, 0.25], atol=1e-3)
+    assert np.allclose(v.min(0), [-0.1, -0.1, -0.25], atol=1e-3) and np.allclose(
+        v.max(0), [0.1, 0.1, 0.25], atol=1e-3
+    )
     v, _ = meshes.part_triangles(Part("box", (1.0, 2.0, 3.0)))
     assert np.allclose(v.max(0), [0.5, 1.0, 1.5])
     v, _ = meshes.part_triangles(Part("sphere", (0.2,)))

@@ -27,7 +27,7 @@ from . import splits
 from .actions import STOP, AgentPose, next_pose
 from .episodes import data_root, load_split, validate_episode, write_split
 from .geometry import SceneGeometry, goal_field, visible_in_view
-from .oracle import ORACLE_MARGIN, FollowerGoal, ShortestPathFollower
+from .oracle import ShortestPathFollower, follower_goal
 from .presets import get_preset
 from .scene_gen import generate_scene
 from .scene_spec import TARGET_CATEGORIES
@@ -74,10 +74,6 @@ def scene_episodes(scene_id: str, split: str) -> tuple[list[dict], dict[str, int
         tgt = targets[0]
         t_idx = scene.instance_index(tgt.id)
         field = goal_field(geom, t_idx, preset.success_distance)
-        ogoal_field = goal_field(geom, t_idx, preset.success_distance, ORACLE_MARGIN)
-        samples = geom.target_samples(t_idx)
-        center = 0.5 * (samples.min(axis=0) + samples.max(axis=0))
-        goal = FollowerGoal(ogoal_field, t_idx, center)
         seed = int(hashlib.sha256(f"{scene_id}/{cat}/{GENERATOR_VERSION}".encode()).hexdigest()[:8], 16)
         rng = np.random.default_rng(seed)
         order = rng.permutation(len(lattice))
@@ -95,6 +91,7 @@ def scene_episodes(scene_id: str, split: str) -> tuple[list[dict], dict[str, int
                 rejected["degenerate"] += 1
                 continue
             start = AgentPose(x, y, yaw, preset.initial_horizon)
+            goal = follower_goal(geom, t_idx, preset.success_distance, x, y)
             if not _follower_check(geom, follower, goal, t_idx, start, preset, preset.max_steps):
                 rejected["follower_failed"] += 1
                 continue

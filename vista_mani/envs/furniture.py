@@ -114,8 +114,12 @@ def _table(v, d, w, h, p: Palette):
         parts += _legs4(d, w, h - t, 0.06, 0.05, _shade(p.wood, 0.85))
     elif v == "trestle":
         for sy in (-1, 1):
-            parts.append(box(0, sy * (w / 2 - 0.15), 0.0, d - 0.16, 0.05, h - t, _shade(p.wood, 0.85)))
-            parts.append(box(0, sy * (w / 2 - 0.15), 0.0, d - 0.06, 0.08, 0.05, _shade(p.wood, 0.8)))
+            parts.append(
+                box(0, sy * (w / 2 - 0.15), 0.0, d - 0.16, 0.05, h - t, _shade(p.wood, 0.85))
+            )
+            parts.append(
+                box(0, sy * (w / 2 - 0.15), 0.0, d - 0.06, 0.08, 0.05, _shade(p.wood, 0.8))
+            )
         parts.append(box(0, 0, (h - t) * 0.35, 0.05, w - 0.35, 0.06, _shade(p.wood, 0.85)))
     elif v == "pedestal":
         parts.append(vcyl(0, 0, 0.03, 0.06, h - t - 0.03, p.metal, "metal"))
@@ -139,7 +143,9 @@ def _desk(v, d, w, h, p: Palette):
         parts.append(box(-0.01, py, 0.0, d - 0.04, pw, h - t, body))
         for i in range(3):
             zz = 0.04 + i * (h - t - 0.06) / 3
-            parts.append(box(d / 2 - 0.025, py, zz, 0.02, pw - 0.04, (h - t - 0.06) / 3 - 0.02, p.wood))
+            parts.append(
+                box(d / 2 - 0.025, py, zz, 0.02, pw - 0.04, (h - t - 0.06) / 3 - 0.02, p.wood)
+            )
             parts.append(box(d / 2 - 0.005, py, zz + 0.1, 0.02, 0.12, 0.02, p.metal, "metal"))
         parts.append(box(0, -w / 2 + 0.02, 0.0, d - 0.04, 0.04, h - t, body))
     elif v == "panel":
@@ -149,7 +155,9 @@ def _desk(v, d, w, h, p: Palette):
     else:  # metal_frame
         parts += _legs4(d, w, h - t, 0.04, 0.035, p.metal, "metal", round_=True)
         for sy in (-1, 1):
-            parts.append(box(0, sy * (w / 2 - 0.04), 0.08, d - 0.08, 0.025, 0.025, p.metal, "metal"))
+            parts.append(
+                box(0, sy * (w / 2 - 0.04), 0.08, d - 0.08, 0.025, 0.025, p.metal, "metal")
+            )
     return parts
 
 
@@ -168,14 +176,25 @@ def _sofa(v, d, w, h, p: Palette):
     cw = (w - 2 * arm - 0.02) / n
     for i in range(n):
         cy = -(w - 2 * arm) / 2 + 0.01 + cw * (i + 0.5)
-        parts.append(box(back_d / 2, cy, lift + base_h, d - back_d - 0.02, cw - 0.02, 0.16, fab, "fabric"))
+        parts.append(
+            box(back_d / 2, cy, lift + base_h, d - back_d - 0.02, cw - 0.02, 0.16, fab, "fabric")
+        )
     back_h = (0.62 if v == "low_back" else h) - lift
     parts.append(box(-d / 2 + back_d / 2, 0, lift, back_d, w - 2 * arm, back_h, fab2, "fabric"))
     # back cushions
     for i in range(n):
         cy = -(w - 2 * arm) / 2 + 0.01 + cw * (i + 0.5)
         parts.append(
-            box(-d / 2 + back_d + 0.06, cy, lift + base_h + 0.16, 0.12, cw - 0.03, back_h - base_h - 0.2, fab, "fabric")
+            box(
+                -d / 2 + back_d + 0.06,
+                cy,
+                lift + base_h + 0.16,
+                0.12,
+                cw - 0.03,
+                back_h - base_h - 0.2,
+                fab,
+                "fabric",
+            )
         )
     if arm:
         arm_h = 0.6 - lift
@@ -183,12 +202,32 @@ def _sofa(v, d, w, h, p: Palette):
             y = sy * (w / 2 - arm / 2)
             if v == "round_arm":
                 parts.append(box(0, y, lift, d, arm, arm_h - 0.1, fab2, "fabric"))
-                parts.append(Part("cylinder", (arm / 2 + 0.02, d), (0.0, y, lift + arm_h - 0.12), _Y90, _c(fab2), "fabric"))
+                parts.append(
+                    Part(
+                        "cylinder",
+                        (arm / 2 + 0.02, d),
+                        (0.0, y, lift + arm_h - 0.12),
+                        _Y90,
+                        _c(fab2),
+                        "fabric",
+                    )
+                )
             else:
                 parts.append(box(0, y, lift, d, arm, arm_h, fab2, "fabric"))
     else:  # throw pillows at both ends
         for sy in (-1, 1):
-            parts.append(box(-d / 2 + back_d + 0.14, sy * (w / 2 - 0.3), lift + base_h + 0.16, 0.1, 0.36, 0.34, p.wood2, "fabric"))
+            parts.append(
+                box(
+                    -d / 2 + back_d + 0.14,
+                    sy * (w / 2 - 0.3),
+                    lift + base_h + 0.16,
+                    0.1,
+                    0.36,
+                    0.34,
+                    p.wood2,
+                    "fabric",
+                )
+            )
     return parts
 
 
@@ -205,12 +244,35 @@ def _bed(v, d, w, h, p: Palette):
     parts.append(box(hb / 2 + 0.01, 0, frame_h, d - hb - 0.06, w - 0.08, mat_h, white, "fabric"))
     top = frame_h + mat_h
     blanket_d = 0.62 * (d - hb)
-    parts.append(box(d / 2 - blanket_d / 2 - 0.02, 0, top, blanket_d, w - 0.04, 0.04, p.fabric, "fabric"))
+    parts.append(
+        box(d / 2 - blanket_d / 2 - 0.02, 0, top, blanket_d, w - 0.04, 0.04, p.fabric, "fabric")
+    )
     npil = 2 if w > 1.2 else 1
     for i in range(npil):
         y = 0.0 if npil == 1 else (-1 + 2 * i) * w / 4
-        parts.append(box(-d / 2 + hb + 0.25, y, top, 0.36, min(0.6, w / npil - 0.1), 0.11, _shade(white, 0.97), "fabric"))
-    parts.append(box(-d / 2 + hb / 2, 0, 0.0, hb, w + (0.1 if v == "platform" else 0.0), h, _shade(p.wood, 0.9)))
+        parts.append(
+            box(
+                -d / 2 + hb + 0.25,
+                y,
+                top,
+                0.36,
+                min(0.6, w / npil - 0.1),
+                0.11,
+                _shade(white, 0.97),
+                "fabric",
+            )
+        )
+    parts.append(
+        box(
+            -d / 2 + hb / 2,
+            0,
+            0.0,
+            hb,
+            w + (0.1 if v == "platform" else 0.0),
+            h,
+            _shade(p.wood, 0.9),
+        )
+    )
     if v == "footboard":
         parts.append(box(d / 2 - 0.025, 0, 0.0, 0.05, w, 0.62, _shade(p.wood, 0.9)))
     if v == "four_poster":
@@ -231,7 +293,17 @@ def _shelf(v, d, w, h, p: Palette):
         post = 0.03
         for sx in (-1, 1):
             for sy in (-1, 1):
-                parts.append(vcyl(sx * (d / 2 - post / 2), sy * (w / 2 - post / 2), 0.0, post / 2, h, p.metal, "metal"))
+                parts.append(
+                    vcyl(
+                        sx * (d / 2 - post / 2),
+                        sy * (w / 2 - post / 2),
+                        0.0,
+                        post / 2,
+                        h,
+                        p.metal,
+                        "metal",
+                    )
+                )
         inner = w - 2 * post - 0.01
     else:
         for sy in (-1, 1):
@@ -263,7 +335,18 @@ def _door_fronts(d, w, z0, hgt, n, rgb, metal, handle_z=None):
         y = -w / 2 + fw * (i + 0.5)
         out.append(box(d / 2 - 0.01, y, z0 + 0.01, 0.02, fw - 0.02, hgt - 0.02, rgb))
         hz = z0 + hgt * 0.75 if handle_z is None else handle_z
-        out.append(box(d / 2 + 0.01, y + (0.3 * fw if i % 2 == 0 else -0.3 * fw), hz - 0.05, 0.02, 0.02, 0.1, metal, "metal"))
+        out.append(
+            box(
+                d / 2 + 0.01,
+                y + (0.3 * fw if i % 2 == 0 else -0.3 * fw),
+                hz - 0.05,
+                0.02,
+                0.02,
+                0.1,
+                metal,
+                "metal",
+            )
+        )
     return out
 
 
@@ -273,12 +356,16 @@ def _tv_stand(v, d, w, h, p: Palette):
     body = _shade(p.wood, 0.95)
     if v == "cabinet":
         parts = [top, box(-0.01, 0, 0.0, d - 0.02, w, h - t, body)]
-        parts += _door_fronts(d - 0.02 - 0.01, w - 0.04, 0.04, h - t - 0.06, 2 if w < 1.4 else 3, p.wood, p.metal)
+        parts += _door_fronts(
+            d - 0.02 - 0.01, w - 0.04, 0.04, h - t - 0.06, 2 if w < 1.4 else 3, p.wood, p.metal
+        )
     elif v == "legged":
         lift = 0.14
         parts = [top, box(-0.01, 0, lift, d - 0.02, w, h - t - lift, body)]
         parts += _legs4(d, w, lift, 0.05, 0.04, p.metal, "metal", round_=True)
-        parts += _door_fronts(d - 0.03, w - 0.04, lift + 0.02, h - t - lift - 0.04, 2, p.wood, p.metal)
+        parts += _door_fronts(
+            d - 0.03, w - 0.04, lift + 0.02, h - t - lift - 0.04, 2, p.wood, p.metal
+        )
     elif v == "open_shelf":
         parts = [top]
         for sy in (-1, 1):
@@ -286,7 +373,11 @@ def _tv_stand(v, d, w, h, p: Palette):
         parts.append(box(0, 0, 0.0, d, w - 0.06, 0.04, body))
         parts.append(box(0, 0, (h - t) / 2, d, w - 0.06, 0.025, body))
     else:  # plinth
-        parts = [top, box(-0.01, 0, 0.06, d - 0.02, w, h - t - 0.06, body), box(-0.04, 0, 0.0, d - 0.1, w - 0.1, 0.06, (0.1, 0.1, 0.1))]
+        parts = [
+            top,
+            box(-0.01, 0, 0.06, d - 0.02, w, h - t - 0.06, body),
+            box(-0.04, 0, 0.0, d - 0.1, w - 0.1, 0.06, (0.1, 0.1, 0.1)),
+        ]
         parts.append(box(d / 2 - 0.01 - 0.01, 0, 0.08, 0.02, w - 0.06, h - t - 0.1, p.wood))
     return parts
 
@@ -345,13 +436,47 @@ def _chair(v, d, w, h, p: Palette):
     back_h = h - seat_z - st
     if v == "slat_back":
         for sy in (-1, 1):
-            parts.append(box(-d / 2 + 0.02, sy * (w / 2 - 0.02), seat_z + st, 0.04, 0.04, back_h, leg_rgb))
+            parts.append(
+                box(-d / 2 + 0.02, sy * (w / 2 - 0.02), seat_z + st, 0.04, 0.04, back_h, leg_rgb)
+            )
         for k in range(3):
-            parts.append(box(-d / 2 + 0.02, 0, seat_z + st + back_h * (0.35 + 0.25 * k), 0.025, w - 0.08, 0.06, p.wood))
+            parts.append(
+                box(
+                    -d / 2 + 0.02,
+                    0,
+                    seat_z + st + back_h * (0.35 + 0.25 * k),
+                    0.025,
+                    w - 0.08,
+                    0.06,
+                    p.wood,
+                )
+            )
     else:
-        parts.append(box(-d / 2 + 0.02, 0, seat_z + st + 0.1, 0.03, w, back_h - 0.1, seat_rgb, "fabric" if metal else "wood"))
+        parts.append(
+            box(
+                -d / 2 + 0.02,
+                0,
+                seat_z + st + 0.1,
+                0.03,
+                w,
+                back_h - 0.1,
+                seat_rgb,
+                "fabric" if metal else "wood",
+            )
+        )
         for sy in (-1, 1):
-            parts.append(box(-d / 2 + 0.02, sy * (w / 2 - 0.02), seat_z + st, 0.03, 0.03, 0.1, leg_rgb, "metal" if metal else "wood"))
+            parts.append(
+                box(
+                    -d / 2 + 0.02,
+                    sy * (w / 2 - 0.02),
+                    seat_z + st,
+                    0.03,
+                    0.03,
+                    0.1,
+                    leg_rgb,
+                    "metal" if metal else "wood",
+                )
+            )
     return parts
 
 
@@ -374,9 +499,15 @@ def _dresser(v, d, w, h, p: Palette):
             y = -(w - 0.02) / 2 + fw * (i + 0.5)
             z = lift + 0.01 + j * rh
             parts.append(box(d / 2 - 0.01, y, z + 0.01, 0.02, fw - 0.02, rh - 0.02, front))
-            for sy in ((-1, 1) if fw > 0.5 else (0,)):
+            for sy in (-1, 1) if fw > 0.5 else (0,):
                 parts.append(
-                    Part("sphere", (0.015,), (d / 2 + 0.012, y + sy * fw * 0.25, z + rh / 2), color=_c(p.metal), material="metal")
+                    Part(
+                        "sphere",
+                        (0.015,),
+                        (d / 2 + 0.012, y + sy * fw * 0.25, z + rh / 2),
+                        color=_c(p.metal),
+                        material="metal",
+                    )
                 )
     return parts
 
@@ -440,7 +571,9 @@ def _part_aabb(part: Part) -> np.ndarray:
     return np.stack([v.min(0), v.max(0)])
 
 
-def local_support_surfaces(parts, min_side: float = 0.15) -> list[tuple[float, float, float, float, float, float]]:
+def local_support_surfaces(
+    parts, min_side: float = 0.15
+) -> list[tuple[float, float, float, float, float, float]]:
     """``(cx, cy, hx, hy, z, clearance)`` in the furniture frame: tops of upright non-fabric boxes with
     nothing resting on them; ``clearance`` is the gap to the next part above."""
     boxes = [_part_aabb(p) for p in parts]
@@ -457,7 +590,12 @@ def local_support_surfaces(parts, min_side: float = 0.15) -> list[tuple[float, f
         for j, (lo2, hi2) in enumerate(boxes):
             if j == i or hi2[2] <= ztop + 1e-6:
                 continue
-            if lo2[0] >= hi[0] - 0.01 or hi2[0] <= lo[0] + 0.01 or lo2[1] >= hi[1] - 0.01 or hi2[1] <= lo[1] + 0.01:
+            if (
+                lo2[0] >= hi[0] - 0.01
+                or hi2[0] <= lo[0] + 0.01
+                or lo2[1] >= hi[1] - 0.01
+                or hi2[1] <= lo[1] + 0.01
+            ):
                 continue
             if lo2[2] < ztop + 0.05:
                 ok = False
@@ -465,7 +603,14 @@ def local_support_surfaces(parts, min_side: float = 0.15) -> list[tuple[float, f
             clearance = min(clearance, lo2[2] - ztop)
         if ok:
             out.append(
-                ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2, ztop, clearance)
+                (
+                    (lo[0] + hi[0]) / 2,
+                    (lo[1] + hi[1]) / 2,
+                    (hi[0] - lo[0]) / 2,
+                    (hi[1] - lo[1]) / 2,
+                    ztop,
+                    clearance,
+                )
             )
     return out
 

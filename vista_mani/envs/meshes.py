@@ -67,13 +67,23 @@ LATHE_PROFILES: dict[str, np.ndarray] = {
     ),
     "bat": np.array(
         [(0.0, 0.0), (0.72, 0.0), (0.78, 0.012), (0.7, 0.03), (0.36, 0.045), (0.36, 0.3)]
-        + [(0.46, 0.45), (0.72, 0.6), (0.92, 0.72), (1.0, 0.82), (1.0, 0.97), (0.85, 1.0), (0.0, 1.0)]
+        + [
+            (0.46, 0.45),
+            (0.72, 0.6),
+            (0.92, 0.72),
+            (1.0, 0.82),
+            (1.0, 0.97),
+            (0.85, 1.0),
+            (0.0, 1.0),
+        ]
     ),
     "bottle": np.array(
         [(0.0, 0.0), (0.9, 0.0), (1.0, 0.04), (1.0, 0.68), (0.8, 0.8), (0.5, 0.88), (0.45, 0.9)]
         + [(0.45, 1.0), (0.0, 1.0)]
     ),
-    "bell": np.array([(0.0, 0.0)] + [(math.cos(a), math.sin(a)) for a in np.linspace(0, math.pi / 2, 7)]),
+    "bell": np.array(
+        [(0.0, 0.0)] + [(math.cos(a), math.sin(a)) for a in np.linspace(0, math.pi / 2, 7)]
+    ),
     "cone": np.array([(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)]),
     "vase_amphora": _open_top(
         [(0.0, 0.0), (0.5, 0.0), (0.55, 0.03), (0.85, 0.2), (1.0, 0.38), (0.92, 0.55)]
@@ -83,12 +93,17 @@ LATHE_PROFILES: dict[str, np.ndarray] = {
     ),
     "vase_bulb": _open_top(
         [(0.0, 0.0), (0.55, 0.0), (0.6, 0.02)]
-        + [(0.3 + 0.7 * math.sin(a), 0.02 + 0.55 * (1 - math.cos(a)) / 2) for a in np.linspace(0.3, 3.0, 8)]
+        + [
+            (0.3 + 0.7 * math.sin(a), 0.02 + 0.55 * (1 - math.cos(a)) / 2)
+            for a in np.linspace(0.3, 3.0, 8)
+        ]
         + [(0.32, 0.7), (0.28, 0.85), (0.34, 1.0)],
         0.08,
         0.3,
     ),
-    "vase_cylinder": _open_top([(0.0, 0.0), (0.85, 0.0), (0.9, 0.02), (0.92, 0.6), (1.0, 1.0)], 0.08, 0.8),
+    "vase_cylinder": _open_top(
+        [(0.0, 0.0), (0.85, 0.0), (0.9, 0.02), (0.92, 0.6), (1.0, 1.0)], 0.08, 0.8
+    ),
     "vase_trumpet": _open_top(
         [(0.0, 0.0), (0.7, 0.0), (0.72, 0.04), (0.5, 0.12), (0.36, 0.4), (0.45, 0.75), (1.0, 1.0)],
         0.08,
@@ -150,7 +165,9 @@ def box_mesh(sx: float, sy: float, sz: float) -> tuple[np.ndarray, np.ndarray]:
     return v, _fix_orientation(v, f)
 
 
-def torus_mesh(ratio: float, segments: int = SEGMENTS, tube: int = 12) -> tuple[np.ndarray, np.ndarray]:
+def torus_mesh(
+    ratio: float, segments: int = SEGMENTS, tube: int = 12
+) -> tuple[np.ndarray, np.ndarray]:
     th = np.linspace(0, 2 * np.pi, segments, endpoint=False)
     ph = np.linspace(0, 2 * np.pi, tube, endpoint=False)
     t, p = np.meshgrid(th, ph, indexing="ij")
@@ -193,7 +210,9 @@ def unit_mesh(name: str) -> tuple[np.ndarray, np.ndarray]:
     if name.startswith("lathe:"):
         key = name.split(":", 1)[1]
         if key not in LATHE_PROFILES:
-            raise KeyError(f"mesh {name!r}: unknown lathe profile (known: {sorted(LATHE_PROFILES)})")
+            raise KeyError(
+                f"mesh {name!r}: unknown lathe profile (known: {sorted(LATHE_PROFILES)})"
+            )
         return lathe_mesh(LATHE_PROFILES[key])
     if name.startswith("torus:"):
         return torus_mesh(float(name.split(":", 1)[1]))
@@ -254,9 +273,7 @@ def instance_triangles(inst: Instance) -> tuple[np.ndarray, np.ndarray]:
 
 def instance_local_bounds(inst: Instance) -> np.ndarray:
     """(2, 3) min/max corners of ``inst``'s geometry in its own (instance) frame."""
-    pts = [
-        _transform(part_triangles(p)[0], p.local_matrix()) for p in inst.parts
-    ]
+    pts = [_transform(part_triangles(p)[0], p.local_matrix()) for p in inst.parts]
     allp = np.concatenate(pts)
     return np.stack([allp.min(0), allp.max(0)])
 
@@ -264,7 +281,9 @@ def instance_local_bounds(inst: Instance) -> np.ndarray:
 # ----------------------------------------------------------------------------- visual files
 def cache_dir() -> Path:
     """Where generated .obj/.mtl/.png files live (``$VISTA_MANI_CACHE`` or ~/.cache/vista_mani/meshes)."""
-    d = os.environ.get("VISTA_MANI_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "vista_mani", "meshes")
+    d = os.environ.get("VISTA_MANI_CACHE") or os.path.join(
+        os.path.expanduser("~"), ".cache", "vista_mani", "meshes"
+    )
     p = Path(d)
     p.mkdir(parents=True, exist_ok=True)
     return p
@@ -401,6 +420,9 @@ def part_visual_file(part: Part) -> str | None:
     lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in v]
     lines += [f"vt {s:.5f} {t:.5f}" for s, t in uv]
     lines += [f"vn {x:.5f} {y:.5f} {z:.5f}" for x, y, z in n]
-    lines += [f"f {a + 1}/{a + 1}/{a + 1} {b + 1}/{b + 1}/{b + 1} {c + 1}/{c + 1}/{c + 1}" for a, b, c in f]
+    lines += [
+        f"f {a + 1}/{a + 1}/{a + 1} {b + 1}/{b + 1}/{b + 1} {c + 1}/{c + 1}/{c + 1}"
+        for a, b, c in f
+    ]
     _atomic_write(obj_path, ("\n".join(lines) + "\n").encode())
     return str(obj_path)

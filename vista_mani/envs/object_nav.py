@@ -17,11 +17,11 @@ from . import episodes as episodes_mod
 from .actions import ACTIONS, MOVE_AHEAD, STOP, AgentPose, action_index, next_pose
 from .camera_agent import CAMERA_LINK, JOINTS, VistaCameraAgent
 from .geometry import SceneGeometry, goal_field, scene_geometry
-from .oracle import ORACLE_MARGIN, FollowerGoal, ShortestPathFollower
+from .oracle import FollowerGoal, ShortestPathFollower, follower_goal
 from .presets import Preset, get_preset
 from .scene_builder import build_scene_actors
-from .scenes import get_scene
 from .scene_spec import SceneSpec
+from .scenes import get_scene
 
 MIN_TARGET_PIXELS_224 = 10
 """A target is "in view" with at least this many segmentation pixels at 224x224 (scaled by image area)."""
@@ -54,10 +54,9 @@ class _EpisodeState:
 
     def follower_goal(self, preset: Preset) -> FollowerGoal:
         if self._follower_goal is None:
-            self._follower_goal = FollowerGoal(
-                field=goal_field(self.geom, self.target_index, preset.success_distance, ORACLE_MARGIN),
-                target_index=self.target_index,
-                target_center=self.target_center,
+            pos = self.episode["initial_position"]
+            self._follower_goal = follower_goal(
+                self.geom, self.target_index, preset.success_distance, float(pos["x"]), float(pos["y"])
             )
         return self._follower_goal
 
@@ -257,7 +256,7 @@ class VistaObjectNavEnv(BaseEnv):
             return super()._step_action(action)
         acts = self._parse_actions(action)
         p = self.preset
-        for s, a in zip(self._states, acts):
+        for s, a in zip(self._states, acts, strict=False):
             if s.stopped:
                 s.action_success = False
                 continue
@@ -366,7 +365,7 @@ class VistaObjectNavEnv(BaseEnv):
     def oracle_actions(self, info: dict) -> list[int]:
         """The shortest-path follower's next action per env (privileged)."""
         acts = []
-        for i, (s, fol) in enumerate(zip(self._states, self._followers)):
+        for i, (s, fol) in enumerate(zip(self._states, self._followers, strict=False)):
             if s.stopped:
                 acts.append(STOP)
                 continue

@@ -112,25 +112,69 @@ def _alarm_clock(rgb, s, mat, rng):
         d, w, h = 0.07 * s, 0.15 * s, 0.085 * s
         return [
             Part("box", (d, w, h), (0, 0, h / 2), color=_c(rgb), material=mat),
-            Part("box", (0.004, w * 0.85, h * 0.6), (d / 2 + 0.002, 0, h * 0.52), color=_c(_DARK), material="glass"),
-            Part("box", (0.003, w * 0.55, h * 0.25), (d / 2 + 0.005, 0, h * 0.52), color=_c((0.95, 0.2, 0.15))),
+            Part(
+                "box",
+                (0.004, w * 0.85, h * 0.6),
+                (d / 2 + 0.002, 0, h * 0.52),
+                color=_c(_DARK),
+                material="glass",
+            ),
+            Part(
+                "box",
+                (0.003, w * 0.55, h * 0.25),
+                (d / 2 + 0.005, 0, h * 0.52),
+                color=_c((0.95, 0.2, 0.15)),
+            ),
         ]
     r, ln, foot = 0.058 * s, 0.045 * s, 0.014 * s
     zc = foot + r
     face_x = ln / 2 + 0.002
     parts = [
         Part("cylinder", (r, ln), (0, 0, zc), QY90, _c(rgb), mat),
-        Part("cylinder", (r * 0.86, 0.004), (face_x, 0, zc), QY90, _c((0.96, 0.95, 0.9)), "plastic"),
+        Part(
+            "cylinder", (r * 0.86, 0.004), (face_x, 0, zc), QY90, _c((0.96, 0.95, 0.9)), "plastic"
+        ),
     ]
-    for length, ang in ((0.5 * r, rng.uniform(0, 2 * math.pi)), (0.78 * r, rng.uniform(0, 2 * math.pi))):
+    for length, ang in (
+        (0.5 * r, rng.uniform(0, 2 * math.pi)),
+        (0.78 * r, rng.uniform(0, 2 * math.pi)),
+    ):
         off = _rot_x((0.0, 0.0, length / 2), ang)
-        parts.append(Part("box", (0.003, 0.006 * s, length), _add((face_x + 0.003, 0, zc), off), qx(ang), _c(_DARK)))
+        parts.append(
+            Part(
+                "box",
+                (0.003, 0.006 * s, length),
+                _add((face_x + 0.003, 0, zc), off),
+                qx(ang),
+                _c(_DARK),
+            )
+        )
     for sy in (-1, 1):
         tilt = sy * 0.45
         base = _add((0, 0, zc), _rot_x((0, 0, r * 0.92), tilt))
-        parts.append(Part("mesh", (0.03 * s, 0.03 * s, 0.026 * s), base, qx(tilt), _c(rgb), "metal", mesh="lathe:bell"))
-        parts.append(Part("sphere", (foot,), (0, sy * r * 0.55, foot), color=_c(_DARK), material="metal"))
-    parts.append(Part("cylinder", (0.004 * s, 0.03 * s), (0, 0, zc + r + 0.012 * s), color=_c(_DARK), material="metal"))
+        parts.append(
+            Part(
+                "mesh",
+                (0.03 * s, 0.03 * s, 0.026 * s),
+                base,
+                qx(tilt),
+                _c(rgb),
+                "metal",
+                mesh="lathe:bell",
+            )
+        )
+        parts.append(
+            Part("sphere", (foot,), (0, sy * r * 0.55, foot), color=_c(_DARK), material="metal")
+        )
+    parts.append(
+        Part(
+            "cylinder",
+            (0.004 * s, 0.03 * s),
+            (0, 0, zc + r + 0.012 * s),
+            color=_c(_DARK),
+            material="metal",
+        )
+    )
     return parts
 
 
@@ -138,10 +182,29 @@ def _apple(rgb, s, mat, rng):
     r = 0.045 * s
     h = 1.84 * r
     return [
-        Part("mesh", (r, r, 0.92 * r), (0, 0, 0.92 * r), color=_c(rgb), material=mat, mesh="ellipsoid"),
-        Part("cylinder", (0.004 * s, 0.028 * s), (0.002, 0, h + 0.008 * s), qy(0.2), _c((0.35, 0.22, 0.1))),
-        Part("mesh", (0.022 * s, 0.009 * s, 0.003 * s), (0.014 * s, 0, h + 0.012 * s), qy(-0.5),
-             _c((0.2, 0.55, 0.15)), mesh="ellipsoid"),
+        Part(
+            "mesh",
+            (r, r, 0.92 * r),
+            (0, 0, 0.92 * r),
+            color=_c(rgb),
+            material=mat,
+            mesh="ellipsoid",
+        ),
+        Part(
+            "cylinder",
+            (0.004 * s, 0.028 * s),
+            (0.002, 0, h + 0.008 * s),
+            qy(0.2),
+            _c((0.35, 0.22, 0.1)),
+        ),
+        Part(
+            "mesh",
+            (0.022 * s, 0.009 * s, 0.003 * s),
+            (0.014 * s, 0, h + 0.012 * s),
+            qy(-0.5),
+            _c((0.2, 0.55, 0.15)),
+            mesh="ellipsoid",
+        ),
     ]
 
 
@@ -151,7 +214,9 @@ def _baseball_bat(rgb, s, mat, rng):
     return [
         Part("mesh", (r, r, ln), (-ln / 2, 0, r), QY90, _c(rgb), mat, mesh="lathe:bat"),
         # grip tape around the handle
-        Part("cylinder", (r * 0.4, 0.18 * ln), (-ln / 2 + 0.13 * ln, 0, r), QY90, _c(grip), "fabric"),
+        Part(
+            "cylinder", (r * 0.4, 0.18 * ln), (-ln / 2 + 0.13 * ln, 0, r), QY90, _c(grip), "fabric"
+        ),
     ]
 
 
@@ -166,7 +231,9 @@ def _basketball(rgb, s, mat, rng):
 
 def _bowl(rgb, s, mat, rng):
     r = 0.09 * s * rng.uniform(0.9, 1.1)
-    return [Part("mesh", (r, r, 0.72 * r), (0, 0, 0), color=_c(rgb), material=mat, mesh="lathe:bowl")]
+    return [
+        Part("mesh", (r, r, 0.72 * r), (0, 0, 0), color=_c(rgb), material=mat, mesh="lathe:bowl")
+    ]
 
 
 def _garbage_can(rgb, s, mat, rng):
@@ -182,8 +249,21 @@ def _garbage_can(rgb, s, mat, rng):
         return parts
     return [
         Part("mesh", (r, r, h), (0, 0, 0), color=_c(rgb), material=mat, mesh="lathe:bin"),
-        Part("mesh", (r * 1.0, r * 1.0, r * 1.0), (0, 0, h), color=_c(_DARK), material="plastic", mesh="torus:0.06"),
-        Part("box", (0.07 * s, 0.1 * s, 0.02), (r + 0.02 * s, 0, 0.012), color=_c(_DARK), material="metal"),
+        Part(
+            "mesh",
+            (r * 1.0, r * 1.0, r * 1.0),
+            (0, 0, h),
+            color=_c(_DARK),
+            material="plastic",
+            mesh="torus:0.06",
+        ),
+        Part(
+            "box",
+            (0.07 * s, 0.1 * s, 0.02),
+            (r + 0.02 * s, 0, 0.012),
+            color=_c(_DARK),
+            material="metal",
+        ),
     ]
 
 
@@ -197,7 +277,11 @@ def _house_plant(rgb, s, mat, rng):
     greens = [(0.12, 0.45, 0.15), (0.2, 0.55, 0.2), (0.1, 0.35, 0.12), (0.3, 0.6, 0.22)]
     g = lambda: _c(greens[int(rng.integers(len(greens)))])  # noqa: E731
     if kind == "leafy":
-        parts.append(Part("cylinder", (0.012 * s, 0.3 * s), (0, 0, h + 0.14 * s), color=_c((0.25, 0.45, 0.15))))
+        parts.append(
+            Part(
+                "cylinder", (0.012 * s, 0.3 * s), (0, 0, h + 0.14 * s), color=_c((0.25, 0.45, 0.15))
+            )
+        )
         n = int(rng.integers(8, 12))
         for i in range(n):
             yaw = 2 * math.pi * i / n + rng.uniform(-0.2, 0.2)
@@ -205,22 +289,52 @@ def _house_plant(rgb, s, mat, rng):
             zc = h + rng.uniform(0.05, 0.3) * s
             ll = rng.uniform(0.13, 0.2) * s
             q = _qmul(yaw_quat(yaw), qy(-tilt))
-            ctr = (math.cos(yaw) * ll * 0.85 * math.cos(tilt), math.sin(yaw) * ll * 0.85 * math.cos(tilt), zc + 0.5 * ll * math.sin(tilt))
+            ctr = (
+                math.cos(yaw) * ll * 0.85 * math.cos(tilt),
+                math.sin(yaw) * ll * 0.85 * math.cos(tilt),
+                zc + 0.5 * ll * math.sin(tilt),
+            )
             parts.append(Part("mesh", (ll, 0.045 * s, 0.008 * s), ctr, q, g(), mesh="ellipsoid"))
     elif kind == "bushy":
         for _ in range(int(rng.integers(5, 8))):
             a, rr = rng.uniform(0, 2 * math.pi), rng.uniform(0, 0.1) * s
             rad = rng.uniform(0.1, 0.15) * s
-            parts.append(Part("mesh", (rad, rad, rad * 0.9), (rr * math.cos(a), rr * math.sin(a), h + rng.uniform(0.06, 0.25) * s),
-                              color=g(), mesh="ellipsoid"))
+            parts.append(
+                Part(
+                    "mesh",
+                    (rad, rad, rad * 0.9),
+                    (rr * math.cos(a), rr * math.sin(a), h + rng.uniform(0.06, 0.25) * s),
+                    color=g(),
+                    mesh="ellipsoid",
+                )
+            )
     else:  # small tree
         trunk = rng.uniform(0.45, 0.65) * s
-        parts.append(Part("cylinder", (0.02 * s, trunk), (0, 0, 0.9 * h + trunk / 2), color=_c((0.4, 0.28, 0.16)), material="wood"))
+        parts.append(
+            Part(
+                "cylinder",
+                (0.02 * s, trunk),
+                (0, 0, 0.9 * h + trunk / 2),
+                color=_c((0.4, 0.28, 0.16)),
+                material="wood",
+            )
+        )
         for _ in range(int(rng.integers(4, 7))):
             a, rr = rng.uniform(0, 2 * math.pi), rng.uniform(0.0, 0.12) * s
             rad = rng.uniform(0.1, 0.16) * s
-            parts.append(Part("mesh", (rad, rad, rad), (rr * math.cos(a), rr * math.sin(a), 0.9 * h + trunk + rng.uniform(-0.05, 0.12) * s),
-                              color=g(), mesh="ellipsoid"))
+            parts.append(
+                Part(
+                    "mesh",
+                    (rad, rad, rad),
+                    (
+                        rr * math.cos(a),
+                        rr * math.sin(a),
+                        0.9 * h + trunk + rng.uniform(-0.05, 0.12) * s,
+                    ),
+                    color=g(),
+                    mesh="ellipsoid",
+                )
+            )
     return parts
 
 
@@ -230,8 +344,19 @@ def _laptop(rgb, s, mat, rng):
     tilt = -rng.uniform(0.15, 0.35)  # top of the lid leans back (towards -x)
     parts = [
         Part("box", (d, w, t), (0, 0, t / 2), color=_c(rgb), material=mat),
-        Part("box", (d * 0.42, w * 0.86, 0.002), (-d * 0.12, 0, t + 0.001), color=_c(_DARK), material="plastic"),
-        Part("box", (d * 0.22, w * 0.3, 0.0015), (d * 0.3, 0, t + 0.00075), color=_c(tuple(0.85 * c for c in rgb))),
+        Part(
+            "box",
+            (d * 0.42, w * 0.86, 0.002),
+            (-d * 0.12, 0, t + 0.001),
+            color=_c(_DARK),
+            material="plastic",
+        ),
+        Part(
+            "box",
+            (d * 0.22, w * 0.3, 0.0015),
+            (d * 0.3, 0, t + 0.00075),
+            color=_c(tuple(0.85 * c for c in rgb)),
+        ),
     ]
     hinge = (-d / 2 + 0.005 * s, 0.0, t)
     lid_c = _add(hinge, _rot_y((0, 0, ln / 2), tilt))
@@ -245,7 +370,15 @@ def _mug(rgb, s, mat, rng):
     r, h = 0.045 * s, 0.1 * s
     return [
         Part("mesh", (r, r, h), (0, 0, 0), color=_c(rgb), material=mat, mesh="lathe:mug"),
-        Part("mesh", (0.03 * s, 0.03 * s, 0.03 * s), (0, r + 0.01 * s, h * 0.52), QY90, _c(rgb), mat, mesh="torus:0.22"),
+        Part(
+            "mesh",
+            (0.03 * s, 0.03 * s, 0.03 * s),
+            (0, r + 0.01 * s, h * 0.52),
+            QY90,
+            _c(rgb),
+            mat,
+            mesh="torus:0.22",
+        ),
     ]
 
 
@@ -255,10 +388,36 @@ def _spray_bottle(rgb, s, mat, rng):
     hw = 0.032 * s
     return [
         Part("mesh", (r, r, h), (0, 0, 0), color=_c(rgb, 1.0), material=mat, mesh="lathe:bottle"),
-        Part("cylinder", (0.45 * r, 0.02 * s), (0, 0, h + 0.01 * s), color=_c(head), material="plastic"),
-        Part("box", (0.075 * s, hw, 0.04 * s), (0.018 * s, 0, h + 0.04 * s), color=_c(head), material="plastic"),
-        Part("cylinder", (0.008 * s, 0.02 * s), (0.065 * s, 0, h + 0.045 * s), QY90, _c(head), "plastic"),
-        Part("box", (0.012 * s, 0.018 * s, 0.045 * s), (0.04 * s, 0, h - 0.005 * s), qy(0.35), _c(head), "plastic"),
+        Part(
+            "cylinder",
+            (0.45 * r, 0.02 * s),
+            (0, 0, h + 0.01 * s),
+            color=_c(head),
+            material="plastic",
+        ),
+        Part(
+            "box",
+            (0.075 * s, hw, 0.04 * s),
+            (0.018 * s, 0, h + 0.04 * s),
+            color=_c(head),
+            material="plastic",
+        ),
+        Part(
+            "cylinder",
+            (0.008 * s, 0.02 * s),
+            (0.065 * s, 0, h + 0.045 * s),
+            QY90,
+            _c(head),
+            "plastic",
+        ),
+        Part(
+            "box",
+            (0.012 * s, 0.018 * s, 0.045 * s),
+            (0.04 * s, 0, h - 0.005 * s),
+            qy(0.35),
+            _c(head),
+            "plastic",
+        ),
     ]
 
 
@@ -269,15 +428,47 @@ def _television(rgb, s, mat, rng):
     z0 = 0.09 * s + 0.02
     parts = [
         Part("box", (d, w, h), (0, 0, z0 + h / 2), color=_c(rgb), material=mat),
-        Part("box", (0.004, w - 0.04, h - 0.04), (d / 2 + 0.002, 0, z0 + h / 2), color=_c(_SCREEN), material="glass"),
+        Part(
+            "box",
+            (0.004, w - 0.04, h - 0.04),
+            (d / 2 + 0.002, 0, z0 + h / 2),
+            color=_c(_SCREEN),
+            material="glass",
+        ),
     ]
     if rng.random() < 0.5:  # central foot
-        parts.append(Part("box", (0.04, 0.1, z0 + 0.05), (-0.01, 0, (z0 + 0.05) / 2), color=_c(rgb), material=mat))
-        parts.append(Part("box", (0.22, 0.38 * s, 0.015), (0, 0, 0.0075), color=_c(rgb), material=mat))
+        parts.append(
+            Part(
+                "box",
+                (0.04, 0.1, z0 + 0.05),
+                (-0.01, 0, (z0 + 0.05) / 2),
+                color=_c(rgb),
+                material=mat,
+            )
+        )
+        parts.append(
+            Part("box", (0.22, 0.38 * s, 0.015), (0, 0, 0.0075), color=_c(rgb), material=mat)
+        )
     else:  # two feet near the edges
         for sy in (-1, 1):
-            parts.append(Part("box", (0.2, 0.05, 0.015), (0, sy * w * 0.38, 0.0075), color=_c(rgb), material=mat))
-            parts.append(Part("box", (0.03, 0.04, z0 + 0.04), (0, sy * w * 0.38, (z0 + 0.04) / 2), color=_c(rgb), material=mat))
+            parts.append(
+                Part(
+                    "box",
+                    (0.2, 0.05, 0.015),
+                    (0, sy * w * 0.38, 0.0075),
+                    color=_c(rgb),
+                    material=mat,
+                )
+            )
+            parts.append(
+                Part(
+                    "box",
+                    (0.03, 0.04, z0 + 0.04),
+                    (0, sy * w * 0.38, (z0 + 0.04) / 2),
+                    color=_c(rgb),
+                    material=mat,
+                )
+            )
     return parts
 
 

@@ -12,6 +12,7 @@ target, tilt the camera towards it, and Stop once the target is visible.
 
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass
 
@@ -26,6 +27,7 @@ from .actions import (
     ROTATE_RIGHT,
     STOP,
     AgentPose,
+    next_pose,
 )
 from .geometry import SceneGeometry
 
@@ -42,12 +44,25 @@ class FollowerGoal:
     target_center: np.ndarray  # (3,)
 
 
+def follower_goal(geom: SceneGeometry, target_index: int, success_distance: float, x: float, y: float) -> FollowerGoal:
+    """The follower's goal for a start at (x, y): the region ``ORACLE_MARGIN`` inside the success distance
+    when the start can reach it, else the success region itself (small targets on high shelves)."""
+    from .geometry import goal_field
+
+    field = goal_field(geom, target_index, success_distance, ORACLE_MARGIN)
+    if not math.isfinite(geom.lookup(field, x, y)):
+        field = goal_field(geom, target_index, success_distance)
+    samples = geom.target_samples(target_index)
+    return FollowerGoal(field, target_index, 0.5 * (samples.min(axis=0) + samples.max(axis=0)))
+
+
 class ShortestPathFollower:
     def __init__(self, geom: SceneGeometry, *, step_size: float, rotate_deg: float, look_deg: float):
         self.geom = geom
         self.step = step_size
         self.rot = rotate_deg
         self.look = look_deg
+        self._plan: tuple | None = None
 
     def _after_move(self, x: float, y: float, yaw_deg: float) -> tuple[float, float] | None:
         yaw = math.radians(yaw_deg)
@@ -65,13 +80,69 @@ class ShortestPathFollower:
         ok = self.geom.moves_allowed(starts.reshape(-1, 2), ends.reshape(-1, 2)).reshape(ends.shape[:2])
         return ends, ok
 
+    def _planned_action(self, goal: FollowerGoal, pose: AgentPose) -> int | None:
+        if self._plan is None:
+            return None
+        key, expected, actions = self._plan
+        if key != id(goal.field) or not actions or not _same_pose(pose, expected):
+            self._plan = None
+            return None
+        a = actions.pop(0)
+        self._plan = (key, next_pose(pose, a, step_size=self.step, rotate_deg=self.rot, look_deg=self.look), actions)
+        return a
+
+    def _astar(self, goal: FollowerGoal, pose: AgentPose, max_expansions: int = 40000) -> list[int] | None:
+        """Exact search over (x, y, heading) states of the real motion model to the goal region.
+
+        Cost: 0.25 per MoveAhead, 0.02 per turn; heuristic: the geodesic field (metres)."""
+        n = int(round(360.0 / self.rot))
+        turn_cost = 0.02
+        start = (round(pose.x, 4), round(pose.y, 4), int(round(pose.yaw / self.rot)) % n)
+        field = goal.field
+        heap = [(self.geom.lookup(field, start[0], start[1]), 0.0, 0, start)]
+        parent: dict = {start: None}
+        best_g = {start: 0.0}
+        counter = 0
+        expansions = 0
+        while heap and expansions < max_expansions:
+            _, g, _, st = heapq.heappop(heap)
+            if g > best_g.get(st, math.inf) + 1e-12:
+                continue
+            x, y, k = st
+            if self.geom.lookup(field, x, y) == 0.0:
+                actions = []
+                while parent[st] is not None:
+                    st, a = parent[st]
+                    actions.append(a)
+                return actions[::-1]
+            expansions += 1
+            succ = [((x, y, (k + 1) % n), ROTATE_LEFT, turn_cost), ((x, y, (k - 1) % n), ROTATE_RIGHT, turn_cost)]
+            yaw = math.radians(k * self.rot)
+            nx, ny = round(x + self.step * math.cos(yaw), 6), round(y + self.step * math.sin(yaw), 6)
+            if self.geom.move_allowed(x, y, nx, ny):
+                succ.append(((round(nx, 4), round(ny, 4), k), MOVE_AHEAD, self.step))
+            for ns, a, c in succ:
+                ng = g + c
+                if ng < best_g.get(ns, math.inf) - 1e-12:
+                    best_g[ns] = ng
+                    parent[ns] = (st, a)
+                    counter += 1
+                    h = self.geom.lookup(field, ns[0], ns[1])
+                    if math.isfinite(h):
+                        heapq.heappush(heap, (ng + h, ng, counter, ns))
+        return None
+
     def in_goal(self, goal: FollowerGoal, pose: AgentPose) -> bool:
         return self.geom.lookup(goal.field, pose.x, pose.y) == 0.0
 
     def act(self, goal: FollowerGoal, pose: AgentPose, target_visible: bool) -> int:
         """Next action. ``target_visible`` = the success test's visibility and distance parts hold now."""
         if target_visible or self.in_goal(goal, pose):
+            self._plan = None
             return self._face_and_stop(goal, pose, target_visible)
+        planned = self._planned_action(goal, pose)
+        if planned is not None:
+            return planned
         n = int(round(360.0 / self.rot))
         ks = np.arange(-(n // 2), n // 2 + 1)
         yaws = pose.yaw + ks * self.rot
@@ -89,8 +160,15 @@ class ShortestPathFollower:
         for i in order:
             if cost[i] < best_cost - 1e-9:
                 best_i, best_cost = i, float(cost[i])
-        if best_i is None:
-            return ROTATE_LEFT
+        cur = self.geom.lookup(goal.field, pose.x, pose.y)
+        if best_i is None or best_cost >= cur - 1e-6:
+            # greedy is stuck in a local minimum of the heading-constrained motion: plan exactly
+            plan = self._astar(goal, pose)
+            if plan:
+                self._plan = (id(goal.field), pose, plan)
+                return self._planned_action(goal, pose)
+            if best_i is None:
+                return ROTATE_LEFT
         k = int(ks[best_i])
         if k == 0:
             return MOVE_AHEAD
@@ -122,3 +200,12 @@ class ShortestPathFollower:
         if nxt is not None and self.geom.lookup(goal.field, *nxt) == 0.0:
             return MOVE_AHEAD
         return STOP
+
+
+def _same_pose(a: AgentPose, b: AgentPose) -> bool:
+    return (
+        abs(a.x - b.x) < 1e-3
+        and abs(a.y - b.y) < 1e-3
+        and abs(((a.yaw - b.yaw + 180.0) % 360.0) - 180.0) < 1e-3
+        and abs(a.horizon - b.horizon) < 1e-3
+    )

@@ -33,11 +33,12 @@ from .styles import Style, get_style
 
 WALL_T = 0.1  # outer wall thickness; inner walls are two 0.05 m halves, one per room
 HALF_T = WALL_T / 2
-WALL_HEIGHT = 2.5
+WALL_HEIGHT = 2.7  # no ceiling: taller walls fill more of a 90 deg view
 FLOOR_T = 0.02
 DOOR_CLEAR = 0.9  # furniture-free depth on both sides of a doorway
 CORRIDOR = 0.6  # minimum free corridor width
 AGENT_RADIUS = 0.18
+CEILING_COLOR = (0.93, 0.93, 0.91, 1.0)
 FLOOR_TARGET_GAP = 0.25  # floor targets keep this from walls, furniture and other floor targets
 GRID_RES = 0.05
 MAX_ATTEMPTS = 20
@@ -98,14 +99,24 @@ class Rect:
     def corners(self) -> np.ndarray:
         ax, ay = self.axes()
         c = np.array([self.cx, self.cy])
-        return np.array([c + sx * self.hx * ax + sy * self.hy * ay for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+        return np.array(
+            [
+                c + sx * self.hx * ax + sy * self.hy * ay
+                for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))
+            ]
+        )
 
     def grow(self, m: float) -> Rect:
         return Rect(self.cx, self.cy, self.hx + m, self.hy + m, self.yaw)
 
     def aabb(self) -> tuple[float, float, float, float]:
         c = self.corners()
-        return float(c[:, 0].min()), float(c[:, 1].min()), float(c[:, 0].max()), float(c[:, 1].max())
+        return (
+            float(c[:, 0].min()),
+            float(c[:, 1].min()),
+            float(c[:, 0].max()),
+            float(c[:, 1].max()),
+        )
 
     def contains_points(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         c, s = math.cos(self.yaw), math.sin(self.yaw)
@@ -125,13 +136,24 @@ def rects_overlap(a: Rect, b: Rect, gap: float = 0.0) -> bool:
 
 def rect_inside(r: Rect, bounds, margin: float = 0.0) -> bool:
     x0, y0, x1, y1 = r.aabb()
-    return x0 >= bounds[0] + margin - 1e-9 and y0 >= bounds[1] + margin - 1e-9 and x1 <= bounds[2] - margin + 1e-9 and y1 <= bounds[3] - margin + 1e-9
+    return (
+        x0 >= bounds[0] + margin - 1e-9
+        and y0 >= bounds[1] + margin - 1e-9
+        and x1 <= bounds[2] - margin + 1e-9
+        and y1 <= bounds[3] - margin + 1e-9
+    )
 
 
 def _local_rect(lo, hi, position, yaw) -> Rect:
     c, s = math.cos(yaw), math.sin(yaw)
     mx, my = (lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2
-    return Rect(position[0] + c * mx - s * my, position[1] + s * mx + c * my, (hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2, yaw)
+    return Rect(
+        position[0] + c * mx - s * my,
+        position[1] + s * mx + c * my,
+        (hi[0] - lo[0]) / 2,
+        (hi[1] - lo[1]) / 2,
+        yaw,
+    )
 
 
 def footprint(inst: Instance) -> Rect:
@@ -183,7 +205,12 @@ def _room_types(rng: np.random.Generator, cells) -> list[str]:
     if n == 2:
         others = [["kitchen"], ["bedroom"], ["office"]][int(rng.choice(3, p=[0.45, 0.4, 0.15]))]
     elif n == 3:
-        opts = [["kitchen", "bedroom"], ["kitchen", "bathroom"], ["bedroom", "office"], ["kitchen", "office"]]
+        opts = [
+            ["kitchen", "bedroom"],
+            ["kitchen", "bathroom"],
+            ["bedroom", "office"],
+            ["kitchen", "office"],
+        ]
         others = opts[int(rng.choice(4, p=[0.5, 0.2, 0.15, 0.15]))]
     else:
         others = ["kitchen", "bedroom", "bathroom" if rng.random() < 0.6 else "office"]
@@ -208,7 +235,12 @@ def _shared_edges(cells):
     for i in range(len(cells)):
         for j in range(i + 1, len(cells)):
             a, b = cells[i], cells[j]
-            for lo_i, hi_j, axis in ((a[2], b[0], "y"), (b[2], a[0], "y"), (a[3], b[1], "x"), (b[3], a[1], "x")):
+            for lo_i, hi_j, axis in (
+                (a[2], b[0], "y"),
+                (b[2], a[0], "y"),
+                (a[3], b[1], "x"),
+                (b[3], a[1], "x"),
+            ):
                 if abs(lo_i - hi_j) < 1e-6:
                     if axis == "y":  # vertical cut x = c, overlap in y
                         lo, hi = max(a[1], b[1]), min(a[3], b[3])
@@ -270,16 +302,49 @@ def _c4(rgb):
 def _structure(room: Room, cell, W, H, doors: list[Door], wall_h: float, start: int):
     """Floor + 4 wall instances of one room; wall boxes are split at the room's doorways."""
     x0, y0, x1, y1 = room.bounds
-    outer = {"W": cell[0] <= 1e-6, "E": cell[2] >= W - 1e-6, "S": cell[1] <= 1e-6, "N": cell[3] >= H - 1e-6}
+    outer = {
+        "W": cell[0] <= 1e-6,
+        "E": cell[2] >= W - 1e-6,
+        "S": cell[1] <= 1e-6,
+        "N": cell[3] >= H - 1e-6,
+    }
     t = {k: (WALL_T if v else HALF_T) for k, v in outer.items()}
     insts = []
     fx0, fy0, fx1, fy1 = x0 - t["W"], y0 - t["S"], x1 + t["E"], y1 + t["N"]
     floor_part = Part(
-        "box", _r((fx1 - fx0, fy1 - fy0, FLOOR_T)), (0.0, 0.0, -FLOOR_T / 2), color=room.floor_color,
-        material="wood" if room.floor_texture == "wood" else "matte", texture=room.floor_texture,
+        "box",
+        _r((fx1 - fx0, fy1 - fy0, FLOOR_T)),
+        (0.0, 0.0, -FLOOR_T / 2),
+        color=room.floor_color,
+        material="wood" if room.floor_texture == "wood" else "matte",
+        texture=room.floor_texture,
     )
     floor_id = f"floor_{room.id.split('_')[1]}"
-    insts.append(Instance(floor_id, "structure", "floor", _r(((fx0 + fx1) / 2, (fy0 + fy1) / 2, 0.0)), 0.0, (floor_part,), room=room.id))
+    insts.append(
+        Instance(
+            floor_id,
+            "structure",
+            "floor",
+            _r(((fx0 + fx1) / 2, (fy0 + fy1) / 2, 0.0)),
+            0.0,
+            (floor_part,),
+            room=room.id,
+        )
+    )
+    # a ceiling keeps the 90-degree camera from looking into the void above the walls; the occupancy
+    # grid ignores the "ceiling" category (geometry casts its floor-plan rays from above)
+    ceiling_part = Part("box", _r((fx1 - fx0, fy1 - fy0, FLOOR_T)), (0.0, 0.0, FLOOR_T / 2), color=CEILING_COLOR)
+    insts.append(
+        Instance(
+            f"ceiling_{room.id.split('_')[1]}",
+            "structure",
+            "ceiling",
+            _r(((fx0 + fx1) / 2, (fy0 + fy1) / 2, wall_h)),
+            0.0,
+            (ceiling_part,),
+            room=room.id,
+        )
+    )
     sides = {
         # side: (axis of the wall, fixed coordinate of the wall centre, span along the wall)
         "S": ("x", y0 - t["S"] / 2, (x0 - t["W"], x1 + t["E"])),
@@ -294,7 +359,9 @@ def _structure(room: Room, cell, W, H, doors: list[Door], wall_h: float, start: 
         for d in doors:
             if room.id not in d.rooms or d.axis != axis:
                 continue
-            dc_fixed, dc_along = (d.center[1], d.center[0]) if axis == "x" else (d.center[0], d.center[1])
+            dc_fixed, dc_along = (
+                (d.center[1], d.center[0]) if axis == "x" else (d.center[0], d.center[1])
+            )
             if abs(dc_fixed - fixed) <= HALF_T + 1e-6 and a < dc_along < b:
                 holes.append((dc_along - d.width / 2, dc_along + d.width / 2))
         segs, cur = [], a
@@ -311,9 +378,19 @@ def _structure(room: Room, cell, W, H, doors: list[Door], wall_h: float, start: 
             m = (s0 + s1) / 2 - mid_along
             size = (s1 - s0, t[side], wall_h) if axis == "x" else (t[side], s1 - s0, wall_h)
             p = (m, 0.0, wall_h / 2) if axis == "x" else (0.0, m, wall_h / 2)
-            parts.append(Part("box", _r(size), _r(p), color=room.wall_color, texture=room.wall_texture,
-                              material="ceramic" if room.wall_texture == "bath_tiles" else "matte"))
-        insts.append(Instance(f"wall_{k:02d}", "structure", "wall", _r(pos), 0.0, tuple(parts), room=room.id))
+            parts.append(
+                Part(
+                    "box",
+                    _r(size),
+                    _r(p),
+                    color=room.wall_color,
+                    texture=room.wall_texture,
+                    material="ceramic" if room.wall_texture == "bath_tiles" else "matte",
+                )
+            )
+        insts.append(
+            Instance(f"wall_{k:02d}", "structure", "wall", _r(pos), 0.0, tuple(parts), room=room.id)
+        )
         k += 1
     return insts, k
 
@@ -408,25 +485,44 @@ _OPPOSITE = {"W": "E", "E": "W", "S": "N", "N": "S"}
 def _plan(room_type: str, rng, studio: bool) -> list[tuple[str, str, str | None, float]]:
     """(furniture type, placement, role, probability) in placement order."""
     if room_type == "living_room":
-        plan = [("sofa", "wall", None, 1.0), ("tv_stand", "opposite:0", None, 1.0), ("table", "front:0", "coffee", 0.9),
-                ("shelf", "wall", None, 0.9)]
+        plan = [
+            ("sofa", "wall", None, 1.0),
+            ("tv_stand", "opposite:0", None, 1.0),
+            ("table", "front:0", "coffee", 0.9),
+            ("shelf", "wall", None, 0.9),
+        ]
         if studio:
             plan += [("counter", "wall", "kitchen", 0.9), ("desk", "wall", None, 0.5)]
         plan += [("chair", "wall", "armchair", 0.5)]
         return plan
     if room_type == "kitchen":
-        return [("counter", "wall", "kitchen", 1.0), ("counter", "wall", "kitchen", 0.6), ("table", "center", "dining", 0.9),
-                ("chair", "beside:2", None, 0.9), ("chair", "beside:2", None, 0.7), ("shelf", "wall", None, 0.3)]
+        return [
+            ("counter", "wall", "kitchen", 1.0),
+            ("counter", "wall", "kitchen", 0.6),
+            ("table", "center", "dining", 0.9),
+            ("chair", "beside:2", None, 0.9),
+            ("chair", "beside:2", None, 0.7),
+            ("shelf", "wall", None, 0.3),
+        ]
     if room_type == "bedroom":
         plan = [("bed", "wall", None, 1.0), ("dresser", "wall", None, 1.0)]
         if rng.random() < 0.5:
-            plan += [("desk", "wall", None, 1.0), ("chair", "front:2", None, 0.8), ("shelf", "wall", None, 0.3)]
+            plan += [
+                ("desk", "wall", None, 1.0),
+                ("chair", "front:2", None, 0.8),
+                ("shelf", "wall", None, 0.3),
+            ]
         else:
             plan += [("shelf", "wall", None, 1.0)]
         return plan
     if room_type == "office":
-        return [("desk", "wall", None, 1.0), ("chair", "front:0", None, 1.0), ("shelf", "wall", None, 1.0),
-                ("shelf", "wall", None, 0.4), ("chair", "wall", "armchair", 0.3)]
+        return [
+            ("desk", "wall", None, 1.0),
+            ("chair", "front:0", None, 1.0),
+            ("shelf", "wall", None, 1.0),
+            ("shelf", "wall", None, 0.4),
+            ("chair", "wall", "armchair", 0.3),
+        ]
     return [("counter", "wall", "vanity", 1.0), ("shelf", "wall", None, 0.8)]  # bathroom
 
 
@@ -452,13 +548,24 @@ def _door_zones(room: Room, doors: list[Door]) -> list[Rect]:
     return zones
 
 
-def _instance_at(iid, ftype, parts, rect_lo_hi, center_xy, yaw, room_id, attrs) -> tuple[Instance, Rect]:
+def _instance_at(
+    iid, ftype, parts, rect_lo_hi, center_xy, yaw, room_id, attrs
+) -> tuple[Instance, Rect]:
     """Instance whose footprint centre lands on ``center_xy`` (turns a rect centre into a frame origin)."""
     lo, hi = rect_lo_hi
     c, s = math.cos(yaw), math.sin(yaw)
     mx, my = (lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2
     px, py = center_xy[0] - (c * mx - s * my), center_xy[1] - (s * mx + c * my)
-    inst = Instance(iid, "furniture", ftype, _r((px, py, 0.0)), round(yaw, 9), parts, room=room_id, attributes=attrs)
+    inst = Instance(
+        iid,
+        "furniture",
+        ftype,
+        _r((px, py, 0.0)),
+        round(yaw, 9),
+        parts,
+        room=room_id,
+        attributes=attrs,
+    )
     return inst, _local_rect(lo, hi, inst.position, inst.yaw)
 
 
@@ -467,7 +574,9 @@ def _front_access(rect: Rect, dist: float = 0.45) -> tuple[float, float, float]:
     return (rect.cx + ax[0] * (rect.hx + dist), rect.cy + ax[1] * (rect.hx + dist), 0.2)
 
 
-def _place_furniture(rng, room: Room, doors, nav: RoomNav, style: Style, variants, counters, studio) -> list[Placed]:
+def _place_furniture(
+    rng, room: Room, doors, nav: RoomNav, style: Style, variants, counters, studio
+) -> list[Placed]:
     pal, names = _palette(style, rng)
     zones = _door_zones(room, doors)
     x0, y0, x1, y1 = room.bounds
@@ -490,7 +599,11 @@ def _place_furniture(rng, room: Room, doors, nav: RoomNav, style: Style, variant
         lo, hi = instance_local_bounds(Instance("tmp", "furniture", ftype, (0, 0, 0), 0.0, parts))
         ld, lw = hi[0] - lo[0], hi[1] - lo[1]
         soft = ftype in ("sofa", "bed") or variant == "armchair"
-        attrs = {"variant": variant, "color": names["fabric" if soft else "wood"], "material": "fabric" if soft else "wood"}
+        attrs = {
+            "variant": variant,
+            "color": names["fabric" if soft else "wood"],
+            "material": "fabric" if soft else "wood",
+        }
         iid = f"{ftype}_{counters.get(ftype, 0):02d}"
         result = None
         for _ in range(30):
@@ -501,7 +614,11 @@ def _place_furniture(rng, room: Room, doors, nav: RoomNav, style: Style, variant
                     break
             if how in ("wall",) or how.startswith("opposite:"):
                 sides = ["W", "E", "S", "N"]
-                if how.startswith("opposite:") and int(how.split(":")[1]) in sides_used and rng.random() < 0.8:
+                if (
+                    how.startswith("opposite:")
+                    and int(how.split(":")[1]) in sides_used
+                    and rng.random() < 0.8
+                ):
                     side = _OPPOSITE[sides_used[int(how.split(":")[1])]]
                 else:
                     side = sides[int(rng.integers(4))]
@@ -525,7 +642,10 @@ def _place_furniture(rng, room: Room, doors, nav: RoomNav, style: Style, variant
                 ext = max(ld, lw) / 2 + 0.7
                 if x1 - x0 < 2 * ext or y1 - y0 < 2 * ext:
                     ext = max(ld, lw) / 2 + 0.3
-                cxy = (float(rng.uniform(x0 + ext, max(x0 + ext, x1 - ext))), float(rng.uniform(y0 + ext, max(y0 + ext, y1 - ext))))
+                cxy = (
+                    float(rng.uniform(x0 + ext, max(x0 + ext, x1 - ext))),
+                    float(rng.uniform(y0 + ext, max(y0 + ext, y1 - ext))),
+                )
             elif how.startswith("front:"):
                 rr = ref.rect
                 ax, ay = rr.axes()
@@ -545,7 +665,10 @@ def _place_furniture(rng, room: Room, doors, nav: RoomNav, style: Style, variant
                 yaw = rr.yaw + (math.pi if sgn > 0 else 0.0)
                 dist = rr.hx + 0.05 + ld / 2
                 lat = float(rng.uniform(-0.3, 0.3)) * rr.hy
-                cxy = (rr.cx + sgn * ax[0] * dist + ay[0] * lat, rr.cy + sgn * ax[1] * dist + ay[1] * lat)
+                cxy = (
+                    rr.cx + sgn * ax[0] * dist + ay[0] * lat,
+                    rr.cy + sgn * ax[1] * dist + ay[1] * lat,
+                )
             yaw = math.atan2(math.sin(yaw), math.cos(yaw))
             inst, rect = _instance_at(iid, ftype, parts, (lo, hi), cxy, yaw, room.id, attrs)
             if not rect_inside(rect, room.bounds, 0.005):
@@ -579,7 +702,9 @@ class _Ctx:
     furniture: list[Placed]
     navs: dict[str, RoomNav]
     floor_rects: dict[str, list[Rect]]
-    on_surface: dict[tuple[str, float], list[Rect]]  # (support id, surface z) -> placed target rects (surface frame)
+    on_surface: dict[
+        tuple[str, float], list[Rect]
+    ]  # (support id, surface z) -> placed target rects (surface frame)
     zones: dict[str, list[Rect]]
     surfaces: dict[str, list[fur.Surface]]
 
@@ -606,7 +731,11 @@ def _try_surface(ctx: _Ctx, cat, parts, attrs, srf: fur.Surface, room_id) -> Ins
         if fu < 0 or fv < 0:
             return None
         u = float(ctx.rng.uniform(-fu, fu)) if not fixed else float(ctx.rng.uniform(-fu, fu)) * 0.3
-        v = float(ctx.rng.uniform(-fv, fv)) if cat != "Television" else float(ctx.rng.uniform(-fv, fv)) * 0.2
+        v = (
+            float(ctx.rng.uniform(-fv, fv))
+            if cat != "Television"
+            else float(ctx.rng.uniform(-fv, fv)) * 0.2
+        )
         local = Rect(u, v, hx, hy, rel)
         if any(rects_overlap(local, o, 0.03) for o in others):
             continue
@@ -615,8 +744,17 @@ def _try_surface(ctx: _Ctx, cat, parts, attrs, srf: fur.Surface, room_id) -> Ins
         if not nav.ok(access=[(x, y, 0.9)]):
             continue
         yaw = math.atan2(math.sin(srf.yaw + rel), math.cos(srf.yaw + rel))
-        inst = Instance(f"{cat}_00", "target", cat, _r((x, y, srf.z)), round(yaw, 9), tuple(parts), room=room_id,
-                        support=srf.support_id, attributes=attrs)
+        inst = Instance(
+            f"{cat}_00",
+            "target",
+            cat,
+            _r((x, y, srf.z)),
+            round(yaw, 9),
+            tuple(parts),
+            room=room_id,
+            support=srf.support_id,
+            attributes=attrs,
+        )
         ctx.on_surface.setdefault(key, []).append(local)
         return inst
     return None
@@ -630,7 +768,9 @@ def _try_floor(ctx: _Ctx, cat, parts, attrs, room: Room) -> Instance | None:
     g = FLOOR_TARGET_GAP
     rng = ctx.rng
     for _ in range(40):
-        mode = {"HousePlant": "corner", "GarbageCan": "corner", "BaseballBat": "wall"}.get(cat, "wall")
+        mode = {"HousePlant": "corner", "GarbageCan": "corner", "BaseballBat": "wall"}.get(
+            cat, "wall"
+        )
         if rng.random() < 0.3:
             mode = "wall" if mode == "corner" else "free"
         yaw = float(rng.uniform(-math.pi, math.pi))
@@ -671,7 +811,16 @@ def _try_floor(ctx: _Ctx, cat, parts, attrs, room: Room) -> Instance | None:
         mx, my = (lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2
         cc, ss = math.cos(yaw), math.sin(yaw)
         px, py = cx - (cc * mx - ss * my), cy - (ss * mx + cc * my)
-        return Instance(f"{cat}_00", "target", cat, _r((px, py, 0.0)), round(yaw, 9), tuple(parts), room=room.id, attributes=attrs)
+        return Instance(
+            f"{cat}_00",
+            "target",
+            cat,
+            _r((px, py, 0.0)),
+            round(yaw, 9),
+            tuple(parts),
+            room=room.id,
+            attributes=attrs,
+        )
     return None
 
 
@@ -679,7 +828,9 @@ def _weighted_order(rng, items, weights):
     w = np.asarray(weights, dtype=float)
     if len(items) == 0:
         return []
-    keys = rng.random(len(items)) ** (1.0 / np.maximum(w, 1e-9))  # weighted sampling without replacement
+    keys = rng.random(len(items)) ** (
+        1.0 / np.maximum(w, 1e-9)
+    )  # weighted sampling without replacement
     return [items[i] for i in np.argsort(-keys)]
 
 
@@ -749,7 +900,9 @@ def _generate(scene_id: str, split: str, seed: int, attempt: int) -> SceneSpec:
     for rid, cell, rtype in zip(room_ids, cells, types, strict=True):
         ftex, fcol = style.floors[rtype]
         wtex, wcol = style.walls[rtype]
-        rooms.append(Room(rid, rtype, _r(_room_bounds(cell, W, H)), _c4(fcol), ftex, _c4(wcol), wtex))
+        rooms.append(
+            Room(rid, rtype, _r(_room_bounds(cell, W, H)), _c4(fcol), ftex, _c4(wcol), wtex)
+        )
     doors = _doors(rng, cells, room_ids)
     instances: list[Instance] = []
     k = 0
@@ -764,9 +917,19 @@ def _generate(scene_id: str, split: str, seed: int, attempt: int) -> SceneSpec:
     counters: dict[str, int] = {}
     placed: list[Placed] = []
     for r in rooms:
-        placed += _place_furniture(rng, r, doors, navs[r.id], style, variants, counters, studio=len(rooms) == 1)
-    ctx = _Ctx(rng, rooms, placed, navs, {}, {}, {r.id: _door_zones(r, doors) for r in rooms},
-               {p.inst.id: fur.support_surfaces(p.inst) for p in placed})
+        placed += _place_furniture(
+            rng, r, doors, navs[r.id], style, variants, counters, studio=len(rooms) == 1
+        )
+    ctx = _Ctx(
+        rng,
+        rooms,
+        placed,
+        navs,
+        {},
+        {},
+        {r.id: _door_zones(r, doors) for r in rooms},
+        {p.inst.id: fur.support_surfaces(p.inst) for p in placed},
+    )
     targets = []
     for cat in _TARGET_ORDER:
         inst = _place_target(ctx, cat)
@@ -775,7 +938,38 @@ def _generate(scene_id: str, split: str, seed: int, attempt: int) -> SceneSpec:
         targets.append(inst)
     instances += [p.inst for p in placed] + targets
     instances.sort(key=lambda i: (_KIND_ORDER[i.kind], i.id))
-    return SceneSpec(scene_id, seed, split, style.name, tuple(rooms), tuple(doors), tuple(instances), WALL_HEIGHT)
+    return SceneSpec(
+        scene_id, seed, split, style.name, tuple(rooms), tuple(doors), tuple(instances), WALL_HEIGHT
+    )
+
+
+MIN_GOAL_CELLS = 10
+"""A target must be seen from at least this many 5 cm cells of the main navigable area (0.025 m^2)."""
+
+
+def check_targets_findable(spec: SceneSpec) -> None:
+    """Reject a layout in which some target cannot be won from the main navigable area.
+
+    A target counts as findable when at least :data:`MIN_GOAL_CELLS` cells of the largest connected
+    navigable component lie within 0.85 m of it (the follower's margin inside the 1.0 m success
+    distance) with line of sight from the camera height. Without this check, an apple deep on a high
+    shelf could sit where no agent can ever succeed, and the data set would silently lose episodes.
+    """
+    import numpy as np
+    from scipy import ndimage
+
+    from .geometry import SceneGeometry
+    from .oracle import ORACLE_MARGIN
+
+    geom = SceneGeometry(spec)
+    labels, n = ndimage.label(geom.navigable, structure=np.ones((3, 3)))
+    if n == 0:
+        raise SceneGenerationError(f"{spec.scene_id}: no navigable area")
+    main = labels == (np.argmax(np.bincount(labels.ravel())[1:]) + 1)
+    for inst in spec.targets():
+        region = geom.goal_region(spec.instance_index(inst.id), 1.0, ORACLE_MARGIN) & main
+        if int(region.sum()) < MIN_GOAL_CELLS:
+            raise SceneGenerationError(f"{spec.scene_id}: target {inst.id} cannot be seen from the main area")
 
 
 @lru_cache(maxsize=256)
@@ -786,7 +980,9 @@ def generate_scene(scene_id: str) -> SceneSpec:
     last: Exception | None = None
     for attempt in range(MAX_ATTEMPTS):
         try:
-            return _generate(scene_id, split, seed, attempt)
+            spec = _generate(scene_id, split, seed, attempt)
+            check_targets_findable(spec)
+            return spec
         except SceneGenerationError as e:
             last = e
     raise SceneGenerationError(f"{scene_id}: no valid scene after {MAX_ATTEMPTS} attempts ({last})")

@@ -34,7 +34,9 @@ def parse_scene_id(scene_id: str) -> tuple[str, int]:
     """``"val_003" -> ("val", 3)``; raises ValueError for ids outside the splits."""
     split, _, num = scene_id.rpartition("_")
     if split not in SPLITS or not num.isdigit() or not 0 <= int(num) < SPLITS[split]:
-        raise ValueError(f"scene id {scene_id!r} is not '<train|val|test>_<index>' within the split sizes")
+        raise ValueError(
+            f"scene id {scene_id!r} is not '<train|val|test>_<index>' within the split sizes"
+        )
     return split, int(num)
 
 

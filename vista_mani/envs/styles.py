@@ -37,7 +37,21 @@ def _pool(split_set: str) -> dict[str, tuple[str, ...]]:
     return {t: (v[idx],) for t, v in VARIANTS.items()}
 
 
-def _style(name, split_set, *, wood_floor, tile_floor, carpet, wall, wall2, bath, woods, fabrics, tops, metal):
+def _style(
+    name,
+    split_set,
+    *,
+    wood_floor,
+    tile_floor,
+    carpet,
+    wall,
+    wall2,
+    bath,
+    woods,
+    fabrics,
+    tops,
+    metal,
+):
     floors = {
         "living_room": ("wood", wood_floor),
         "kitchen": ("tiles", tile_floor),
@@ -52,7 +66,17 @@ def _style(name, split_set, *, wood_floor, tile_floor, carpet, wall, wall2, bath
         "office": ("plaster", wall),
         "bathroom": ("bath_tiles", bath),
     }
-    return Style(name, split_set, floors, walls, tuple(woods), tuple(fabrics), tuple(tops), metal, _pool(split_set))
+    return Style(
+        name,
+        split_set,
+        floors,
+        walls,
+        tuple(woods),
+        tuple(fabrics),
+        tuple(tops),
+        metal,
+        _pool(split_set),
+    )
 
 
 _STYLES = (

@@ -40,7 +40,9 @@ def periodic_noise(rng: np.random.Generator, size: int, cells: int) -> np.ndarra
     return rows0[:, i0] * (1 - f)[None, :] + rows0[:, i1] * f[None, :]
 
 
-def fractal_noise(rng: np.random.Generator, size: int, base: int = 4, octaves: int = 4) -> np.ndarray:
+def fractal_noise(
+    rng: np.random.Generator, size: int, base: int = 4, octaves: int = 4
+) -> np.ndarray:
     out = np.zeros((size, size))
     amp, total = 1.0, 0.0
     for o in range(octaves):
@@ -79,7 +81,11 @@ def _tiles(rng, size, n, grout_frac, grout_level):
 
 
 def _carpet(rng, size):
-    return 0.8 + 0.25 * fractal_noise(rng, size, base=32, octaves=3) + 0.1 * (rng.random((size, size)) - 0.5)
+    return (
+        0.8
+        + 0.25 * fractal_noise(rng, size, base=32, octaves=3)
+        + 0.1 * (rng.random((size, size)) - 0.5)
+    )
 
 
 def _plaster(rng, size):
@@ -128,4 +134,9 @@ def encode_png(img: np.ndarray) -> bytes:
 
     ctype = {3: 2, 4: 6}[c]
     hdr = struct.pack(">IIBBBBB", w, h, 8, ctype, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", hdr) + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", hdr)
+        + chunk(b"IDAT", zlib.compress(raw, 6))
+        + chunk(b"IEND", b"")
+    )

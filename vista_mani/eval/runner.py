@@ -336,6 +336,16 @@ class EpisodeRunner:
         record["wall_time_s"] = round(time.perf_counter() - t0, 4)
         return record
 
+    def run_episode_safe(self, ep: dict, index: int) -> dict:
+        """:meth:`run_episode`, but a failure of the bookkeeping itself becomes an error record too."""
+        try:
+            return self.run_episode(ep, index)
+        except Exception as e:
+            self._env_broken = True
+            msg = "runner failed: " + _short_traceback(e)
+            print(f"[vista-mani] episode {ep.get('id')}: {msg}", file=sys.stderr)
+            return crash_record(ep, index, self.setup, msg)
+
     def _task(self, ep: dict, seed: int) -> TaskSpec:
         return TaskSpec(
             task=str(ep.get("task", "objectnav")),
@@ -500,7 +510,7 @@ def _worker_main(conn: Any, setup: WorkerSetup) -> None:
             if msg is None:
                 break
             index, ep = msg
-            conn.send(("record", runner.run_episode(ep, index)))
+            conn.send(("record", runner.run_episode_safe(ep, index)))
     finally:
         runner.close()
         conn.close()
@@ -783,7 +793,7 @@ def evaluate(config: EvalConfig, episode_set: Any = None) -> EvalResult:
                 runner = EpisodeRunner(setup)
                 try:
                     for index, ep in jobs:
-                        on_record(runner.run_episode(ep, index))
+                        on_record(runner.run_episode_safe(ep, index))
                 finally:
                     runner.close()
             else:
