@@ -378,13 +378,10 @@ MINI_N = 4
 
 
 def _real_env_or_skip():
-    pytest.importorskip("vista_mani.envs.object_nav")
-    from vista_mani.envs.episodes import EpisodeError, load_split
+    """The committed mini split; a missing data set is a failure, not a skip."""
+    from vista_mani.envs.episodes import load_split
 
-    try:
-        return load_split("mini")
-    except EpisodeError as e:
-        pytest.skip(f"mini split not available: {e}")
+    return load_split("mini")
 
 
 def real_cfg(out, **kw):

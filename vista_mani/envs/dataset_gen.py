@@ -41,7 +41,10 @@ MINI_EPISODES = 12
 
 def _follower_check(geom, follower, goal, target_index, start: AgentPose, preset, budget: int) -> bool:
     pose = start
+    follower.reset()
     for _ in range(budget):
+        if follower.gave_up:
+            return False
         cnt = visible_in_view(
             geom, target_index, pose.x, pose.y, pose.yaw, pose.horizon, 224, 224, preset.vfov_deg
         )

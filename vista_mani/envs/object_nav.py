@@ -224,6 +224,8 @@ class VistaObjectNavEnv(BaseEnv):
             )
             for s in states
         ]
+        for f in self._followers:
+            f.reset()
         self._teleport()
         self._pending = None
 

@@ -63,6 +63,13 @@ class ShortestPathFollower:
         self.rot = rotate_deg
         self.look = look_deg
         self._plan: tuple | None = None
+        self.gave_up = False
+        """True once an exact search found no action sequence to the goal (reset per episode)."""
+
+    def reset(self) -> None:
+        """Forget the plan and the give-up flag; call at the start of every episode."""
+        self._plan = None
+        self.gave_up = False
 
     def _after_move(self, x: float, y: float, yaw_deg: float) -> tuple[float, float] | None:
         yaw = math.radians(yaw_deg)
@@ -91,7 +98,7 @@ class ShortestPathFollower:
         self._plan = (key, next_pose(pose, a, step_size=self.step, rotate_deg=self.rot, look_deg=self.look), actions)
         return a
 
-    def _astar(self, goal: FollowerGoal, pose: AgentPose, max_expansions: int = 40000) -> list[int] | None:
+    def _astar(self, goal: FollowerGoal, pose: AgentPose, max_expansions: int = 20000) -> list[int] | None:
         """Exact search over (x, y, heading) states of the real motion model to the goal region.
 
         Cost: 0.25 per MoveAhead, 0.02 per turn; heuristic: the geodesic field (metres)."""
@@ -161,9 +168,10 @@ class ShortestPathFollower:
             if cost[i] < best_cost - 1e-9:
                 best_i, best_cost = i, float(cost[i])
         cur = self.geom.lookup(goal.field, pose.x, pose.y)
-        if best_i is None or best_cost >= cur - 1e-6:
+        if (best_i is None or best_cost >= cur - 1e-6) and not self.gave_up:
             # greedy is stuck in a local minimum of the heading-constrained motion: plan exactly
             plan = self._astar(goal, pose)
+            self.gave_up = not plan
             if plan:
                 self._plan = (id(goal.field), pose, plan)
                 return self._planned_action(goal, pose)
