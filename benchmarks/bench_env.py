@@ -36,7 +36,9 @@ def main() -> None:
 
     eps = load_split(args.split).episodes
     t0 = time.perf_counter()
-    env = CPUGymWrapper(gym.make("VistaObjectNav-v1", split=args.split, width=args.width, height=args.height))
+    env = CPUGymWrapper(
+        gym.make("VistaObjectNav-v1", split=args.split, width=args.width, height=args.height)
+    )
     make_s = time.perf_counter() - t0
     base = env.unwrapped
     env.reset(seed=0, options={"episode": eps[0]})
@@ -83,7 +85,9 @@ def main() -> None:
 
     print(f"resolution: {args.width}x{args.height}  scene: {eps[0]['scene']}")
     print(f"gym_make_s: {make_s:.2f}")
-    print(f"reconfigure_s: {np.mean(rec[1:]):.3f} (mean of {len(rec) - 1})  plain_reset_s: {plain_reset:.4f}")
+    print(
+        f"reconfigure_s: {np.mean(rec[1:]):.3f} (mean of {len(rec) - 1})  plain_reset_s: {plain_reset:.4f}"
+    )
     print(f"env_steps_per_s: {env_rate:.1f}")
     print(f"raw_render_readback_per_s: {raw_rate:.1f}")
     print(f"max_rss_mb: {rss_mb:.0f}")

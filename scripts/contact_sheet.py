@@ -33,7 +33,9 @@ def main() -> None:
     from vista_mani.envs.geometry import scene_geometry
     from vista_mani.envs.scenes import get_scene
 
-    env = CPUGymWrapper(gym.make("VistaObjectNav-v1", split=args.split, width=args.size, height=args.size))
+    env = CPUGymWrapper(
+        gym.make("VistaObjectNav-v1", split=args.split, width=args.size, height=args.size)
+    )
     tiles = []
     for scene_id in splits.scene_ids(args.split)[: args.scenes]:
         scene = get_scene(scene_id)
@@ -51,16 +53,26 @@ def main() -> None:
             far = open_pts[np.argmax(np.hypot(open_pts[:, 0] - cx, open_pts[:, 1] - cy))]
             yaw = int(round(math.degrees(math.atan2(cy - far[1], cx - far[0])) / 30.0) * 30) % 360
             ep = {
-                "id": f"sheet_{scene_id}_{room.id}", "scene": scene_id, "split": args.split, "task": "objectnav",
-                "object_type": tgt.category, "target_instance_id": tgt.id, "target_position": list(tgt.position),
+                "id": f"sheet_{scene_id}_{room.id}",
+                "scene": scene_id,
+                "split": args.split,
+                "task": "objectnav",
+                "object_type": tgt.category,
+                "target_instance_id": tgt.id,
+                "target_position": list(tgt.position),
                 "initial_position": {"x": float(far[0]), "y": float(far[1]), "z": 0.0},
-                "initial_orientation": yaw, "initial_horizon": 0, "shortest_path": [], "shortest_path_length": 1.0,
+                "initial_orientation": yaw,
+                "initial_horizon": 0,
+                "shortest_path": [],
+                "shortest_path_length": 1.0,
             }
             obs, _ = env.reset(seed=0, options={"episode": ep})
             img = np.ascontiguousarray(obs["rgb"])
             label = f"{scene_id} {room.type.replace('_', ' ')}"
             cv2.rectangle(img, (0, 0), (img.shape[1], 18), (0, 0, 0), -1)
-            cv2.putText(img, label, (4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (255, 255, 255), 1, cv2.LINE_AA)
+            cv2.putText(
+                img, label, (4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (255, 255, 255), 1, cv2.LINE_AA
+            )
             tiles.append(img)
     env.close()
     cols = 5

@@ -4,7 +4,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-
 from handmade import handmade_episode, handmade_scene
 
 pytestmark = pytest.mark.render
@@ -12,9 +11,9 @@ pytestmark = pytest.mark.render
 
 @pytest.fixture(scope="module")
 def env():
-    import vista_mani.envs  # noqa: F401
     from mani_skill.utils.wrappers import CPUGymWrapper
 
+    import vista_mani.envs  # noqa: F401
     from vista_mani.envs.scenes import register_scene
 
     register_scene(handmade_scene())
@@ -92,9 +91,9 @@ class _NoSpec(gym.Wrapper):
 
 
 def test_no_segmentation_without_privilege():
-    import vista_mani.envs  # noqa: F401
     from mani_skill.utils.wrappers import CPUGymWrapper
 
+    import vista_mani.envs  # noqa: F401
     from vista_mani.envs.scenes import register_scene
 
     register_scene(handmade_scene())
@@ -117,5 +116,7 @@ def test_reconfigure_only_when_scene_changes(env):
     assert not info["reconfigure"]
     _, info = env.reset(seed=1, options={"episode": handmade_episode(scene_id="hand_001")})
     assert info["reconfigure"]
-    _, info = env.reset(seed=1, options={"episode": handmade_episode(scene_id="hand_001", x=3.5, y=1.0)})
+    _, info = env.reset(
+        seed=1, options={"episode": handmade_episode(scene_id="hand_001", x=3.5, y=1.0)}
+    )
     assert not info["reconfigure"]

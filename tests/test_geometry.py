@@ -4,8 +4,8 @@ import math
 
 import numpy as np
 import pytest
-
 from handmade import handmade_scene
+
 from vista_mani.envs.actions import STOP, AgentPose, next_pose
 from vista_mani.envs.geometry import SceneGeometry, goal_field, points_in_view, visible_in_view
 from vista_mani.envs.oracle import ORACLE_MARGIN, FollowerGoal, ShortestPathFollower
@@ -82,7 +82,9 @@ def test_points_in_view_frustum():
     pts = np.array([[2.0, 0.0, 0.88], [-2.0, 0.0, 0.88], [2.0, 3.0, 0.88], [0.3, 0.0, 0.0]])
     inview = points_in_view(pts, eye, 0.0, 0.0, 224, 224, 90.0)
     assert inview.tolist() == [True, False, False, False]
-    assert points_in_view(pts[3:], eye, 0.0, 60.0, 224, 224, 90.0).tolist() == [True]  # looking down
+    assert points_in_view(pts[3:], eye, 0.0, 60.0, 224, 224, 90.0).tolist() == [
+        True
+    ]  # looking down
 
 
 def test_follower_reaches_and_sees_target(geom):
@@ -90,11 +92,17 @@ def test_follower_reaches_and_sees_target(geom):
     ti = scene.instance_index("Mug_00")
     fol = ShortestPathFollower(geom, step_size=0.25, rotate_deg=30, look_deg=30)
     samples = geom.target_samples(ti)
-    goal = FollowerGoal(goal_field(geom, ti, 1.0, ORACLE_MARGIN), ti, 0.5 * (samples.min(0) + samples.max(0)))
+    goal = FollowerGoal(
+        goal_field(geom, ti, 1.0, ORACLE_MARGIN), ti, 0.5 * (samples.min(0) + samples.max(0))
+    )
     pose = AgentPose(1.5, 1.0, 180.0, 0.0)
     for _ in range(100):
         hd = geom.horizontal_distance(ti, pose.x, pose.y)
-        vis = hd < 1.0 and visible_in_view(geom, ti, pose.x, pose.y, pose.yaw, pose.horizon, 224, 224, 90.0) >= 4
+        vis = (
+            hd < 1.0
+            and visible_in_view(geom, ti, pose.x, pose.y, pose.yaw, pose.horizon, 224, 224, 90.0)
+            >= 4
+        )
         a = fol.act(goal, pose, vis)
         if a == STOP:
             break

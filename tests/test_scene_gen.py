@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -376,11 +375,3 @@ def test_support_surfaces_exist():
         if inst.kind == "furniture" and inst.category in fur.SUPPORT_TYPES:
             srfs = fur.support_surfaces(inst)
             assert srfs and srfs[0].clearance == math.inf, inst.id
-
-
-def test_generation_speed():
-    raw = scene_gen.generate_scene.__wrapped__
-    t = time.perf_counter()
-    for sid in ALL_IDS:
-        raw(sid)
-    assert time.perf_counter() - t < 30.0

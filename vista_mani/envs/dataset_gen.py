@@ -26,7 +26,7 @@ import numpy as np
 from . import splits
 from .actions import STOP, AgentPose, next_pose
 from .episodes import data_root, load_split, validate_episode, write_split
-from .geometry import SceneGeometry, goal_field, visible_in_view
+from .geometry import SceneGeometry, geometric_target_pixels, goal_field, min_target_pixels
 from .oracle import ShortestPathFollower, follower_goal
 from .presets import get_preset
 from .scene_gen import generate_scene
@@ -40,16 +40,26 @@ MINI_EPISODES = 12
 
 
 def _follower_check(geom, follower, goal, target_index, start: AgentPose, preset, budget: int) -> bool:
+    """Run the follower on the geometry alone; True when it stops with the success test met.
+
+    Visibility is the environment's own rule, evaluated without a renderer: >= min_target_pixels in a
+    ray-cast image of the same triangles (matches the renderer's segmentation count) and line of sight.
+    """
     pose = start
     follower.reset()
+    need = min_target_pixels(preset.width, preset.height)
+    eye_h = geom.camera_height
     for _ in range(budget):
         if follower.gave_up:
             return False
-        cnt = visible_in_view(
-            geom, target_index, pose.x, pose.y, pose.yaw, pose.horizon, 224, 224, preset.vfov_deg
-        )
         hd = geom.horizontal_distance(target_index, pose.x, pose.y)
-        visible = cnt >= 4 and hd < preset.success_distance
+        visible = False
+        if hd < preset.success_distance:
+            px = geometric_target_pixels(
+                geom, target_index, pose.x, pose.y, pose.yaw, pose.horizon, preset.width, preset.height,
+                preset.vfov_deg, scale=1.0,
+            )
+            visible = px >= need and geom.line_of_sight(target_index, np.array([pose.x, pose.y, eye_h]))
         a = follower.act(goal, pose, visible)
         if a == STOP:
             return visible
@@ -65,7 +75,9 @@ def scene_episodes(scene_id: str, split: str) -> tuple[list[dict], dict[str, int
     preset = get_preset(CHECK_PRESET)
     scene = generate_scene(scene_id)
     geom = SceneGeometry(scene, preset.agent_radius, preset.camera_height)
-    follower = ShortestPathFollower(geom, step_size=preset.step_size, rotate_deg=preset.rotate_deg, look_deg=preset.look_deg)
+    follower = ShortestPathFollower(
+        geom, step_size=preset.step_size, rotate_deg=preset.rotate_deg, look_deg=preset.look_deg
+    )
     lattice = geom.lattice_points()
     rejected = {"unreachable": 0, "degenerate": 0, "follower_failed": 0, "too_few_starts": 0}
     out = []
@@ -77,7 +89,9 @@ def scene_episodes(scene_id: str, split: str) -> tuple[list[dict], dict[str, int
         tgt = targets[0]
         t_idx = scene.instance_index(tgt.id)
         field = goal_field(geom, t_idx, preset.success_distance)
-        seed = int(hashlib.sha256(f"{scene_id}/{cat}/{GENERATOR_VERSION}".encode()).hexdigest()[:8], 16)
+        seed = int(
+            hashlib.sha256(f"{scene_id}/{cat}/{GENERATOR_VERSION}".encode()).hexdigest()[:8], 16
+        )
         rng = np.random.default_rng(seed)
         order = rng.permutation(len(lattice))
         made = 0
@@ -111,7 +125,10 @@ def scene_episodes(scene_id: str, split: str) -> tuple[list[dict], dict[str, int
                     "initial_position": {"x": round(x, 4), "y": round(y, 4), "z": 0.0},
                     "initial_orientation": int(yaw),
                     "initial_horizon": 0,
-                    "shortest_path": [{"x": round(float(p[0]), 3), "y": round(float(p[1]), 3), "z": 0.0} for p in path],
+                    "shortest_path": [
+                        {"x": round(float(p[0]), 3), "y": round(float(p[1]), 3), "z": 0.0}
+                        for p in path
+                    ],
                     "shortest_path_length": round(float(d), 4),
                     "_order": (made, c_idx),
                 }
@@ -141,7 +158,9 @@ def _scene_job(args):
     return scene_episodes(*args)
 
 
-def generate_split(split: str, workers: int = 1, progress: bool = True) -> tuple[list[dict], dict[str, int]]:
+def generate_split(
+    split: str, workers: int = 1, progress: bool = True
+) -> tuple[list[dict], dict[str, int]]:
     ids = splits.scene_ids(split)
     jobs = [(sid, split) for sid in ids]
     results = []
@@ -177,8 +196,15 @@ def generate_all(split_names: list[str], root: Path | None = None, workers: int 
     task_dir = root / "objectnav"
     manifest_path = task_dir / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {"splits": {}}
-    manifest.update({"task": "objectnav", "generator_version": GENERATOR_VERSION, "check_preset": CHECK_PRESET,
-                     "episodes_per_category": EPISODES_PER_CATEGORY, "min_path_length": MIN_PATH_LENGTH})
+    manifest.update(
+        {
+            "task": "objectnav",
+            "generator_version": GENERATOR_VERSION,
+            "check_preset": CHECK_PRESET,
+            "episodes_per_category": EPISODES_PER_CATEGORY,
+            "min_path_length": MIN_PATH_LENGTH,
+        }
+    )
     for split in split_names:
         t0 = time.time()
         eps, rej = generate_split(split, workers=workers)
@@ -190,7 +216,10 @@ def generate_all(split_names: list[str], root: Path | None = None, workers: int 
             "sha256": sha,
             "seconds": round(time.time() - t0, 1),
         }
-        print(f"[datasets] {split}: {len(eps)} episodes, rejected {rej}, sha256 {sha[:12]}", file=sys.stderr)
+        print(
+            f"[datasets] {split}: {len(eps)} episodes, rejected {rej}, sha256 {sha[:12]}",
+            file=sys.stderr,
+        )
     tmp = manifest_path.with_suffix(f".tmp{os.getpid()}")
     tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     os.replace(tmp, manifest_path)
@@ -216,7 +245,11 @@ ALL_SPLITS = ["train", "val", "test", "mini"]
 
 def generate_cli(args: argparse.Namespace) -> int:
     names = getattr(args, "splits", None) or ALL_SPLITS
-    generate_all(names, Path(args.root) if getattr(args, "root", None) else None, workers=getattr(args, "workers", 1) or 1)
+    generate_all(
+        names,
+        Path(args.root) if getattr(args, "root", None) else None,
+        workers=getattr(args, "workers", 1) or 1,
+    )
     return 0
 
 

@@ -62,7 +62,9 @@ def validate_episode(ep: dict, where: str = "episode") -> None:
         if name not in ep:
             raise EpisodeError(f"{where} {eid}: missing field {name!r}")
         if not isinstance(ep[name], typ) or isinstance(ep[name], bool):
-            raise EpisodeError(f"{where} {eid}: field {name!r} has type {type(ep[name]).__name__}, value {ep[name]!r}")
+            raise EpisodeError(
+                f"{where} {eid}: field {name!r} has type {type(ep[name]).__name__}, value {ep[name]!r}"
+            )
     for k in ("x", "y", "z"):
         v = ep["initial_position"].get(k)
         if not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -74,11 +76,15 @@ def validate_episode(ep: dict, where: str = "episode") -> None:
             "episodes must be rejected when the data set is generated"
         )
     if float(ep["initial_orientation"]) % 30 != 0:
-        raise EpisodeError(f"{where} {eid}: field 'initial_orientation' {ep['initial_orientation']!r} is not a multiple of 30")
+        raise EpisodeError(
+            f"{where} {eid}: field 'initial_orientation' {ep['initial_orientation']!r} is not a multiple of 30"
+        )
 
 
 def encode_jsonl(episodes: list[dict]) -> bytes:
-    return "".join(json.dumps(e, sort_keys=True, separators=(",", ":")) + "\n" for e in episodes).encode()
+    return "".join(
+        json.dumps(e, sort_keys=True, separators=(",", ":")) + "\n" for e in episodes
+    ).encode()
 
 
 def write_split(path: Path, episodes: list[dict]) -> str:
@@ -121,7 +127,11 @@ def load_split(split: str, task: str = "objectnav", root: Path | None = None) ->
     if key in _CACHE:
         return _CACHE[key]
     if not path.exists():
-        avail = sorted(p.name.split(".")[0] for p in path.parent.glob("*.jsonl.gz")) if path.parent.exists() else []
+        avail = (
+            sorted(p.name.split(".")[0] for p in path.parent.glob("*.jsonl.gz"))
+            if path.parent.exists()
+            else []
+        )
         raise EpisodeError(
             f"{path}: no such data set (task {task!r}, split {split!r}); available splits: {avail}. "
             "Run `vista-mani datasets generate` to create them."

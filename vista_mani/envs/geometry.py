@@ -33,11 +33,17 @@ from scipy.spatial import cKDTree
 from . import meshes
 from .scene_spec import Instance, SceneSpec
 
+MIN_TARGET_PIXELS_224 = 10
+"""A target is "in view" with at least this many segmentation pixels at 224x224 (scaled by image area)."""
 GRID_RES = 0.05
 LATTICE = 0.25
 FLOOR_EPS = 0.03
 MARGIN = 0.5
 SURFACE_SAMPLES_PER_M2 = 40000.0
+
+
+def min_target_pixels(width: int, height: int) -> int:
+    return max(1, int(math.ceil(MIN_TARGET_PIXELS_224 * width * height / (224.0 * 224.0))))
 
 
 @dataclass(frozen=True)
@@ -63,17 +69,26 @@ class GridFrame:
     def inside(self, rc: np.ndarray) -> np.ndarray:
         rc = np.asarray(rc)
         return (
-            (rc[..., 0] >= 0) & (rc[..., 0] < self.shape[0]) & (rc[..., 1] >= 0) & (rc[..., 1] < self.shape[1])
+            (rc[..., 0] >= 0)
+            & (rc[..., 0] < self.shape[0])
+            & (rc[..., 1] >= 0)
+            & (rc[..., 1] < self.shape[1])
         )
 
 
-def sample_surface(vertices: np.ndarray, triangles: np.ndarray, density: float, seed: int = 0) -> np.ndarray:
+def sample_surface(
+    vertices: np.ndarray, triangles: np.ndarray, density: float, seed: int = 0
+) -> np.ndarray:
     """Deterministic area-weighted surface samples (plus the vertices) of a triangle mesh."""
     a, b, c = (vertices[triangles[:, i]] for i in range(3))
     area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
     n = int(min(200000, max(200, area.sum() * density)))
     rng = np.random.default_rng(seed)
-    tri = rng.choice(len(triangles), size=n, p=area / area.sum()) if area.sum() > 0 else np.zeros(0, int)
+    tri = (
+        rng.choice(len(triangles), size=n, p=area / area.sum())
+        if area.sum() > 0
+        else np.zeros(0, int)
+    )
     u, v = rng.random(n), rng.random(n)
     flip = u + v > 1
     u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
@@ -198,7 +213,9 @@ class SceneGeometry:
         """Surface samples of an instance (world), cached; used for distances and visibility."""
         if instance_index not in self._samples:
             v, f = self._tri[instance_index]
-            self._samples[instance_index] = sample_surface(v, f, SURFACE_SAMPLES_PER_M2, seed=instance_index)
+            self._samples[instance_index] = sample_surface(
+                v, f, SURFACE_SAMPLES_PER_M2, seed=instance_index
+            )
         return self._samples[instance_index]
 
     def _kdtree(self, instance_index: int) -> cKDTree:
@@ -211,7 +228,9 @@ class SceneGeometry:
         d, _ = self._kdtree(instance_index).query([x, y])
         return float(d)
 
-    def horizontal_distance_field(self, instance_index: int, max_distance: float = 1.5) -> np.ndarray:
+    def horizontal_distance_field(
+        self, instance_index: int, max_distance: float = 1.5
+    ) -> np.ndarray:
         """Horizontal distance from every cell centre to the instance (exact up to ``max_distance``)."""
         p = self.target_samples(instance_index)
         mask = np.zeros(self.frame.shape, dtype=bool)
@@ -251,9 +270,13 @@ class SceneGeometry:
         return self.visible_points(instance_index, eye) > 0
 
     # ---------------------------------------------------------- goal regions
-    def goal_region(self, instance_index: int, success_distance: float = 1.0, margin: float = 0.0) -> np.ndarray:
+    def goal_region(
+        self, instance_index: int, success_distance: float = 1.0, margin: float = 0.0
+    ) -> np.ndarray:
         """Navigable cells within ``success_distance - margin`` (strict) that see the target."""
-        near = self.navigable & (self.horizontal_distance_field(instance_index) < success_distance - margin)
+        near = self.navigable & (
+            self.horizontal_distance_field(instance_index) < success_distance - margin
+        )
         rows, cols = np.nonzero(near)
         region = np.zeros_like(near)
         if len(rows) == 0:
@@ -298,7 +321,9 @@ class SceneGeometry:
             return math.inf
         return float(field[rc[0], rc[1]])
 
-    def shortest_path(self, field: np.ndarray, x: float, y: float, spacing: float = LATTICE) -> np.ndarray:
+    def shortest_path(
+        self, field: np.ndarray, x: float, y: float, spacing: float = LATTICE
+    ) -> np.ndarray:
         """Path (N, 2) from (x, y) down the distance field to the goal, resampled every ``spacing``."""
         start = self.cell_of(x, y)
         if not np.isfinite(field[start]):
@@ -345,7 +370,12 @@ def _dijkstra_step(field: np.ndarray, cur: tuple[int, int], seen: set) -> tuple[
         for dr in (-1, 0, 1):
             for dc in (-1, 0, 1):
                 nr, nc = r + dr, c + dc
-                if 0 <= nr < h and 0 <= nc < w and (nr, nc) not in visited and np.isfinite(field[nr, nc]):
+                if (
+                    0 <= nr < h
+                    and 0 <= nc < w
+                    and (nr, nc) not in visited
+                    and np.isfinite(field[nr, nc])
+                ):
                     visited.add((nr, nc))
                     heapq.heappush(heap, (d + math.hypot(dr, dc) * GRID_RES, (nr, nc)))
     return None
@@ -371,7 +401,9 @@ def target_index(scene: SceneSpec, inst: Instance | str) -> int:
 
 
 @lru_cache(maxsize=8)
-def scene_geometry(scene_json: str, agent_radius: float = 0.18, camera_height: float = 0.88) -> SceneGeometry:
+def scene_geometry(
+    scene_json: str, agent_radius: float = 0.18, camera_height: float = 0.88
+) -> SceneGeometry:
     """Cached :class:`SceneGeometry` keyed by the scene's JSON (so an edited scene never hits the cache)."""
     return SceneGeometry(SceneSpec.from_json(scene_json), agent_radius, camera_height)
 
@@ -386,7 +418,13 @@ def camera_rotation(yaw_deg: float, horizon_deg: float) -> np.ndarray:
 
 
 def points_in_view(
-    points: np.ndarray, eye: np.ndarray, yaw_deg: float, horizon_deg: float, width: int, height: int, vfov_deg: float
+    points: np.ndarray,
+    eye: np.ndarray,
+    yaw_deg: float,
+    horizon_deg: float,
+    width: int,
+    height: int,
+    vfov_deg: float,
 ) -> np.ndarray:
     """Boolean mask of the world points that project inside a pinhole camera's image."""
     r = camera_rotation(yaw_deg, horizon_deg)
@@ -400,8 +438,16 @@ def points_in_view(
 
 
 def visible_in_view(
-    geom: SceneGeometry, instance_index: int, x: float, y: float, yaw_deg: float, horizon_deg: float,
-    width: int, height: int, vfov_deg: float, max_points: int = 256,
+    geom: SceneGeometry,
+    instance_index: int,
+    x: float,
+    y: float,
+    yaw_deg: float,
+    horizon_deg: float,
+    width: int,
+    height: int,
+    vfov_deg: float,
+    max_points: int = 256,
 ) -> int:
     """Number of (a fixed subset of) the instance's surface samples seen inside the camera frame."""
     p = geom.target_samples(instance_index)
@@ -419,11 +465,40 @@ def visible_in_view(
 _FIELD_CACHE: dict[tuple[str, int, float, float], np.ndarray] = {}
 
 
-def goal_field(geom: SceneGeometry, target_index: int, success_distance: float, margin: float = 0.0) -> np.ndarray:
+def goal_field(
+    geom: SceneGeometry, target_index: int, success_distance: float, margin: float = 0.0
+) -> np.ndarray:
     """Cached geodesic distance field to an instance's success region (``margin`` makes it stricter)."""
     key = (geom.scene.scene_id, target_index, success_distance, margin)
     if key not in _FIELD_CACHE:
         if len(_FIELD_CACHE) > 64:
             _FIELD_CACHE.clear()
-        _FIELD_CACHE[key] = geom.distance_field(geom.goal_region(target_index, success_distance, margin))
+        _FIELD_CACHE[key] = geom.distance_field(
+            geom.goal_region(target_index, success_distance, margin)
+        )
     return _FIELD_CACHE[key]
+
+
+def geometric_target_pixels(
+    geom: SceneGeometry, instance_index: int, x: float, y: float, yaw_deg: float, horizon_deg: float,
+    width: int, height: int, vfov_deg: float, scale: float = 0.5,
+) -> int:
+    """Target pixels the camera would see, by ray casting a pinhole image (``scale`` x the resolution).
+
+    Ray casting the same triangles the renderer draws gives (up to sampling) the instance segmentation's
+    pixel count without a renderer, so the data set generator can apply the success test's
+    ">= N target pixels" rule itself.
+    """
+    w, h = max(1, int(round(width * scale))), max(1, int(round(height * scale)))
+    f = (h / 2.0) / math.tan(math.radians(vfov_deg) / 2.0)
+    intr = o3d.core.Tensor(np.array([[f, 0, w / 2.0], [0, f, h / 2.0], [0, 0, 1]], dtype=np.float64))
+    r = camera_rotation(yaw_deg, horizon_deg)
+    eye = np.array([x, y, geom.camera_height])
+    extr = np.eye(4)
+    extr[:3, :3] = r.T
+    extr[:3, 3] = -r.T @ eye
+    rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(intr, o3d.core.Tensor(extr), w, h)
+    gid = geom.raycast.cast_rays(rays)["geometry_ids"].numpy().astype(np.int64).ravel()
+    gid = np.where(gid >= len(geom._gid_lut), len(geom._gid_lut) - 1, gid)
+    hits = int(np.sum(geom._gid_lut[gid] == instance_index))
+    return int(round(hits * (width * height) / float(w * h)))

@@ -16,19 +16,12 @@ from mani_skill.utils.registration import register_env
 from . import episodes as episodes_mod
 from .actions import ACTIONS, MOVE_AHEAD, STOP, AgentPose, action_index, next_pose
 from .camera_agent import CAMERA_LINK, JOINTS, VistaCameraAgent
-from .geometry import SceneGeometry, goal_field, scene_geometry
+from .geometry import SceneGeometry, goal_field, min_target_pixels, scene_geometry
 from .oracle import FollowerGoal, ShortestPathFollower, follower_goal
 from .presets import Preset, get_preset
 from .scene_builder import build_scene_actors
 from .scene_spec import SceneSpec
 from .scenes import get_scene
-
-MIN_TARGET_PIXELS_224 = 10
-"""A target is "in view" with at least this many segmentation pixels at 224x224 (scaled by image area)."""
-
-
-def min_target_pixels(width: int, height: int) -> int:
-    return max(1, int(math.ceil(MIN_TARGET_PIXELS_224 * width * height / (224.0 * 224.0))))
 
 
 class _EpisodeState:
@@ -41,7 +34,10 @@ class _EpisodeState:
         self.target_index = scene.instance_index(episode["target_instance_id"])
         pos = episode["initial_position"]
         self.pose = AgentPose(
-            float(pos["x"]), float(pos["y"]), float(episode["initial_orientation"]) % 360.0, preset.initial_horizon
+            float(pos["x"]),
+            float(pos["y"]),
+            float(episode["initial_orientation"]) % 360.0,
+            preset.initial_horizon,
         )
         self.stopped = False
         self.action_success = True
@@ -56,7 +52,11 @@ class _EpisodeState:
         if self._follower_goal is None:
             pos = self.episode["initial_position"]
             self._follower_goal = follower_goal(
-                self.geom, self.target_index, preset.success_distance, float(pos["x"]), float(pos["y"])
+                self.geom,
+                self.target_index,
+                preset.success_distance,
+                float(pos["x"]),
+                float(pos["y"]),
             )
         return self._follower_goal
 
@@ -111,7 +111,9 @@ class VistaObjectNavEnv(BaseEnv):
         self.privileged = bool(privileged)
         self.discrete = control_mode in (None, "discrete")
         self._episode_set = (
-            None if episodes is None else episodes_mod.EpisodeSet(split, self.TASK, list(episodes), "custom", "<kwargs>")
+            None
+            if episodes is None
+            else episodes_mod.EpisodeSet(split, self.TASK, list(episodes), "custom", "<kwargs>")
         )
         self._pending: list[dict] | None = None
         self._loaded_scene_ids: list[str] | None = None
@@ -154,9 +156,13 @@ class VistaObjectNavEnv(BaseEnv):
             eps = []
             for i, s in enumerate(seeds[: self.num_envs]):
                 rng = np.random.default_rng(None if s is None else int(s) + 7919 * i)
-                eps.append(self.episode_set.episodes[int(rng.integers(len(self.episode_set.episodes)))])
+                eps.append(
+                    self.episode_set.episodes[int(rng.integers(len(self.episode_set.episodes)))]
+                )
         if len(eps) != self.num_envs:
-            raise ValueError(f"reset: options['episode'] has {len(eps)} episodes for {self.num_envs} envs")
+            raise ValueError(
+                f"reset: options['episode'] has {len(eps)} episodes for {self.num_envs} envs"
+            )
         for e in eps:
             episodes_mod.validate_episode(e)
         return eps
@@ -169,7 +175,9 @@ class VistaObjectNavEnv(BaseEnv):
             options["reconfigure"] = True
         options.pop("episode", None)
         if seed is not None and not np.iterable(seed):
-            gym.Env.reset(self, seed=int(seed))  # seeds self.np_random, as gymnasium's contract expects
+            gym.Env.reset(
+                self, seed=int(seed)
+            )  # seeds self.np_random, as gymnasium's contract expects
         return super().reset(seed=seed, options=options)
 
     # ------------------------------------------------------------ lifecycle
@@ -215,12 +223,17 @@ class VistaObjectNavEnv(BaseEnv):
         states = []
         for i, ep in enumerate(self._pending):
             scene = self._scenes[i]
-            geom = scene_geometry(scene.to_json(), self.preset.agent_radius, self.preset.camera_height)
+            geom = scene_geometry(
+                scene.to_json(), self.preset.agent_radius, self.preset.camera_height
+            )
             states.append(_EpisodeState(ep, scene, geom, self.preset))
         self._states = states
         self._followers = [
             ShortestPathFollower(
-                s.geom, step_size=self.preset.step_size, rotate_deg=self.preset.rotate_deg, look_deg=self.preset.look_deg
+                s.geom,
+                step_size=self.preset.step_size,
+                rotate_deg=self.preset.rotate_deg,
+                look_deg=self.preset.look_deg,
             )
             for s in states
         ]
@@ -232,7 +245,10 @@ class VistaObjectNavEnv(BaseEnv):
     # ------------------------------------------------------------------- step
     def _teleport(self):
         q = torch.tensor(
-            [[s.pose.x, s.pose.y, math.radians(s.pose.yaw), math.radians(s.pose.horizon)] for s in self._states],
+            [
+                [s.pose.x, s.pose.y, math.radians(s.pose.yaw), math.radians(s.pose.horizon)]
+                for s in self._states
+            ],
             dtype=torch.float32,
             device=self.device,
         )
@@ -250,7 +266,9 @@ class VistaObjectNavEnv(BaseEnv):
             action = action.detach().cpu().numpy()
         arr = np.asarray(action).reshape(-1)
         if arr.size != self.num_envs:
-            raise ValueError(f"step: expected {self.num_envs} action(s), got {arr.size}: {action!r}")
+            raise ValueError(
+                f"step: expected {self.num_envs} action(s), got {arr.size}: {action!r}"
+            )
         return [action_index(a.item() if hasattr(a, "item") else a) for a in arr]
 
     def _step_action(self, action):
@@ -262,7 +280,9 @@ class VistaObjectNavEnv(BaseEnv):
             if s.stopped:
                 s.action_success = False
                 continue
-            new = next_pose(s.pose, a, step_size=p.step_size, rotate_deg=p.rotate_deg, look_deg=p.look_deg)
+            new = next_pose(
+                s.pose, a, step_size=p.step_size, rotate_deg=p.rotate_deg, look_deg=p.look_deg
+            )
             if a == MOVE_AHEAD:
                 ok = s.geom.move_allowed(s.pose.x, s.pose.y, new.x, new.y)
                 s.action_success = ok
@@ -287,7 +307,9 @@ class VistaObjectNavEnv(BaseEnv):
         data = self._get_obs_sensor_data()[self.CAMERA_UID]
         params = self.get_sensor_params()[self.CAMERA_UID]
         seg_raw = data["segmentation"][..., 0].long()
-        seg = torch.stack([lut[seg_raw[i].clamp(0, len(lut) - 1)] for i, lut in enumerate(self._seg_luts)])
+        seg = torch.stack(
+            [lut[seg_raw[i].clamp(0, len(lut) - 1)] for i, lut in enumerate(self._seg_luts)]
+        )
         return {
             "rgb": data["rgb"],
             "depth": data["depth"][..., 0].float() / 1000.0,
@@ -298,10 +320,21 @@ class VistaObjectNavEnv(BaseEnv):
     def evaluate(self) -> dict[str, Any]:
         self._frame = self._render_frame()
         n = self.num_envs
-        out = {k: [] for k in (
-            "success", "fail", "stopped", "action_success", "distance_to_goal", "horizontal_distance",
-            "target_visible", "target_pixels", "target_in_view", "agent_pose",
-        )}
+        out = {
+            k: []
+            for k in (
+                "success",
+                "fail",
+                "stopped",
+                "action_success",
+                "distance_to_goal",
+                "horizontal_distance",
+                "target_visible",
+                "target_pixels",
+                "target_in_view",
+                "agent_pose",
+            )
+        }
         for i, s in enumerate(self._states):
             pixels = int((self._frame["segmentation"][i] == s.target_index + 1).sum().item())
             in_view = pixels >= self.min_target_pixels
@@ -353,7 +386,9 @@ class VistaObjectNavEnv(BaseEnv):
             "camera_pose": torch.tensor(
                 np.stack([self.camera_to_body(s.pose.horizon) for s in self._states]), device=dev
             ),
-            "horizon": torch.tensor([s.pose.horizon for s in self._states], dtype=torch.float32, device=dev),
+            "horizon": torch.tensor(
+                [s.pose.horizon for s in self._states], dtype=torch.float32, device=dev
+            ),
         }
         if self.privileged:
             seg = f["segmentation"]
@@ -361,7 +396,9 @@ class VistaObjectNavEnv(BaseEnv):
             obs["segmentation"] = seg.clone()
             obs["target_mask"] = seg == tgt[:, None, None]
             obs["agent_pose"] = info["agent_pose"].clone()
-            obs["oracle_action"] = torch.tensor(self.oracle_actions(info), dtype=torch.int64, device=dev)
+            obs["oracle_action"] = torch.tensor(
+                self.oracle_actions(info), dtype=torch.int64, device=dev
+            )
         return obs
 
     def oracle_actions(self, info: dict) -> list[int]:

@@ -47,7 +47,9 @@ def add_part(builder, part: Part) -> None:
         builder.add_box_visual(pose=pose, half_size=[s / 2.0 for s in part.size], material=mat)
     elif part.shape == "cylinder":
         r, length = part.size
-        builder.add_cylinder_visual(pose=pose * _X_TO_Z, radius=r, half_length=length / 2.0, material=mat)
+        builder.add_cylinder_visual(
+            pose=pose * _X_TO_Z, radius=r, half_length=length / 2.0, material=mat
+        )
     elif part.shape == "sphere":
         builder.add_sphere_visual(pose=pose, radius=part.size[0], material=mat)
     else:  # pragma: no cover - meshes.part_visual_file handles every mesh part

@@ -333,7 +333,9 @@ def _structure(room: Room, cell, W, H, doors: list[Door], wall_h: float, start: 
     )
     # a ceiling keeps the 90-degree camera from looking into the void above the walls; the occupancy
     # grid ignores the "ceiling" category (geometry casts its floor-plan rays from above)
-    ceiling_part = Part("box", _r((fx1 - fx0, fy1 - fy0, FLOOR_T)), (0.0, 0.0, FLOOR_T / 2), color=CEILING_COLOR)
+    ceiling_part = Part(
+        "box", _r((fx1 - fx0, fy1 - fy0, FLOOR_T)), (0.0, 0.0, FLOOR_T / 2), color=CEILING_COLOR
+    )
     insts.append(
         Instance(
             f"ceiling_{room.id.split('_')[1]}",
@@ -944,6 +946,7 @@ def _generate(scene_id: str, split: str, seed: int, attempt: int) -> SceneSpec:
 
 
 MIN_GOAL_CELLS = 10
+VIEW_PROBES = 10
 """A target must be seen from at least this many 5 cm cells of the main navigable area (0.025 m^2)."""
 
 
@@ -958,8 +961,8 @@ def check_targets_findable(spec: SceneSpec) -> None:
     import numpy as np
     from scipy import ndimage
 
-    from .geometry import SceneGeometry
-    from .oracle import ORACLE_MARGIN
+    from .geometry import SceneGeometry, geometric_target_pixels, min_target_pixels
+    from .oracle import ORACLE_MARGIN, view_towards
 
     geom = SceneGeometry(spec)
     labels, n = ndimage.label(geom.navigable, structure=np.ones((3, 3)))
@@ -967,9 +970,20 @@ def check_targets_findable(spec: SceneSpec) -> None:
         raise SceneGenerationError(f"{spec.scene_id}: no navigable area")
     main = labels == (np.argmax(np.bincount(labels.ravel())[1:]) + 1)
     for inst in spec.targets():
-        region = geom.goal_region(spec.instance_index(inst.id), 1.0, ORACLE_MARGIN) & main
-        if int(region.sum()) < MIN_GOAL_CELLS:
+        ti = spec.instance_index(inst.id)
+        region = geom.goal_region(ti, 1.0, ORACLE_MARGIN) & main
+        cells = np.stack(np.nonzero(region), axis=1)
+        if len(cells) < MIN_GOAL_CELLS:
             raise SceneGenerationError(f"{spec.scene_id}: target {inst.id} cannot be seen from the main area")
+        samples = geom.target_samples(ti)
+        center = 0.5 * (samples.min(axis=0) + samples.max(axis=0))
+        good = 0
+        for x, y in geom.frame.to_world(cells[np.linspace(0, len(cells) - 1, VIEW_PROBES).astype(int)]):
+            yaw, horizon = view_towards(center, x, y, geom.camera_height, 30.0, 30.0)
+            px = geometric_target_pixels(geom, ti, x, y, yaw, horizon, 224, 224, 90.0, scale=0.5)
+            good += px >= 2 * min_target_pixels(224, 224)
+        if good < 2:
+            raise SceneGenerationError(f"{spec.scene_id}: target {inst.id} shows too few pixels from nearby")
 
 
 @lru_cache(maxsize=256)

@@ -86,7 +86,9 @@ class Part:
                 f"Part.size: {self.shape} needs {expected} numbers, got {list(self.size)!r}"
             )
         if any((not math.isfinite(v)) or v <= 0 for v in self.size):
-            raise SceneSpecError(f"Part.size: values must be finite and > 0, got {list(self.size)!r}")
+            raise SceneSpecError(
+                f"Part.size: values must be finite and > 0, got {list(self.size)!r}"
+            )
         if self.shape == "mesh" and not self.mesh:
             raise SceneSpecError("Part.mesh: a 'mesh' part needs a mesh name")
         if self.material not in MATERIALS:
@@ -210,7 +212,12 @@ class SceneSpec:
     def bounds(self) -> tuple[float, float, float, float]:
         """Union of all room bounds, (xmin, ymin, xmax, ymax)."""
         b = np.array([r.bounds for r in self.rooms], dtype=float)
-        return (float(b[:, 0].min()), float(b[:, 1].min()), float(b[:, 2].max()), float(b[:, 3].max()))
+        return (
+            float(b[:, 0].min()),
+            float(b[:, 1].min()),
+            float(b[:, 2].max()),
+            float(b[:, 3].max()),
+        )
 
     # ------------------------------------------------------------- (de)serialise
     def to_dict(self) -> dict[str, Any]:

@@ -38,16 +38,25 @@ class TopDown:
 
 
 @lru_cache(maxsize=16)
-def topdown_map(scene_id: str, scale: int = 2, agent_radius: float = 0.18, camera_height: float = 0.88) -> TopDown:
+def topdown_map(
+    scene_id: str, scale: int = 2, agent_radius: float = 0.18, camera_height: float = 0.88
+) -> TopDown:
     """Rooms tinted by type, obstacles dark grey, non-navigable free space light grey."""
     scene = get_scene(scene_id)
     geom = scene_geometry(scene.to_json(), agent_radius, camera_height)
     h, w = geom.frame.shape
     img = np.full((h, w, 3), 255, dtype=np.uint8)
-    centers = geom.frame.to_world(np.stack(np.mgrid[0:h, 0:w], axis=-1).reshape(-1, 2)).reshape(h, w, 2)
+    centers = geom.frame.to_world(np.stack(np.mgrid[0:h, 0:w], axis=-1).reshape(-1, 2)).reshape(
+        h, w, 2
+    )
     for room in scene.rooms:
         x0, y0, x1, y1 = room.bounds
-        m = (centers[..., 0] >= x0) & (centers[..., 0] <= x1) & (centers[..., 1] >= y0) & (centers[..., 1] <= y1)
+        m = (
+            (centers[..., 0] >= x0)
+            & (centers[..., 0] <= x1)
+            & (centers[..., 1] >= y0)
+            & (centers[..., 1] <= y1)
+        )
         img[m] = _ROOM_TINT.get(room.type, (230, 230, 230))
     img[~geom.navigable & ~geom.occupied] = (200, 200, 200)
     img[geom.occupied] = (90, 90, 90)
