@@ -1,8 +1,9 @@
 """Environment throughput vs raw SAPIEN rendering, measured in one run.
 
-Prints env steps/s (224x224 RGB + depth + segmentation, a val scene, the ``forward``-style action mix),
-the raw render-plus-readback rate of the same scene and camera (SAPIEN calls only: update_render,
-capture, reading back the same textures), reconfigure time and RSS, and a last line
+Prints env steps/s (224x224 RGB + depth + segmentation, a val scene, a forward-heavy random action mix),
+the raw render-plus-readback rate of the same scene, camera and camera poses (SAPIEN calls only: set the
+mast joints, update_render, take_picture, read back the same textures), measured in interleaved rounds
+so machine noise hits both alike, reconfigure time and RSS, and a last line
 ``env_vs_raw_render_ratio: X`` (env rate / raw rate; 1.0 = the harness adds nothing).
 
     LP_NUM_THREADS=1 OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_env.py [--steps 300]
@@ -55,32 +56,46 @@ def main() -> None:
         env.reset(seed=0, options={"episode": eps[0]})
     plain_reset = (time.perf_counter() - t) / 5
 
+    import torch
+
     rng = np.random.default_rng(0)
     actions = rng.choice([0, 0, 0, 1, 2, 3, 4], size=args.steps)  # no Stop: the episode keeps going
     for a in actions[:10]:  # warm-up
         env.step(int(a))
-    env.reset(seed=0, options={"episode": eps[0]})
-    t = time.perf_counter()
-    n = 0
-    for a in actions:
-        _, _, term, trunc, _ = env.step(int(a))
-        n += 1
-        if term or trunc:
-            env.reset(seed=0, options={"episode": eps[0]})
-    env_rate = n / (time.perf_counter() - t)
-
-    # raw SAPIEN: the same scene and camera, render + read back the same textures
     cam = base.scene.sensors[base.CAMERA_UID].camera
-    for _ in range(10):
-        base.scene.update_render(update_sensors=True, update_human_render_cameras=False)
-        cam.take_picture()
-    t = time.perf_counter()
-    for _ in range(args.steps):
-        base.scene.update_render(update_sensors=True, update_human_render_cameras=False)
-        cam.take_picture()
-        for name in ("Color", "PositionSegmentation"):
-            cam.get_picture(name)
-    raw_rate = args.steps / (time.perf_counter() - t)
+    robot = base.agent.robot
+
+    def raw_render(qpos_batch):
+        # SAPIEN only: pose the camera mast, update the render state, render, read back the textures
+        for q in qpos_batch:
+            robot.set_qpos(q)
+            base.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+            cam.take_picture()
+            for name in ("Color", "PositionSegmentation"):
+                cam.get_picture(name)
+
+    # Interleave rounds (env steps, then raw renders of the very same camera poses) so that machine
+    # noise hits both alike; the ratio is total env rate / total raw rate.
+    env.reset(seed=0, options={"episode": eps[0]})
+    env_t = raw_t = 0.0
+    n = 0
+    rounds = np.array_split(actions, max(1, args.steps // 30))
+    for chunk in rounds:
+        poses = []
+        t = time.perf_counter()
+        for a in chunk:
+            _, _, term, trunc, _ = env.step(int(a))
+            n += 1
+            poses.append(robot.get_qpos().clone())
+            if term or trunc:
+                env.reset(seed=0, options={"episode": eps[0]})
+        env_t += time.perf_counter() - t
+        t = time.perf_counter()
+        raw_render(poses)
+        raw_t += time.perf_counter() - t
+    env_rate = n / env_t
+    raw_rate = n / raw_t
+    del torch
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
     print(f"resolution: {args.width}x{args.height}  scene: {eps[0]['scene']}")

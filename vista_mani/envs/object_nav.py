@@ -120,6 +120,7 @@ class VistaObjectNavEnv(BaseEnv):
         self._states: list[_EpisodeState] = []
         self._frame: dict[str, torch.Tensor] | None = None
         self._seg_luts: list[torch.Tensor] = []
+        self._intrinsics: torch.Tensor | None = None
         self.min_target_pixels = min_target_pixels(self.preset.width, self.preset.height)
         kwargs.setdefault("obs_mode", "rgb+depth+segmentation")
         if kwargs.get("render_backend") is None:
@@ -210,6 +211,7 @@ class VistaObjectNavEnv(BaseEnv):
             self._pending = self._episodes_for_reset(2022, {})
         self._scenes = [get_scene(e["scene"]) for e in self._pending]
         self._seg_luts = build_scene_actors(self.scene, self._scenes)
+        self._intrinsics = None
         self._loaded_scene_ids = [e["scene"] for e in self._pending]
 
     def _load_lighting(self, options: dict):
@@ -253,8 +255,8 @@ class VistaObjectNavEnv(BaseEnv):
             device=self.device,
         )
         self.agent.robot.set_qpos(q)
-        self.agent.robot.set_qvel(torch.zeros_like(q))
-        if self.agent.controller is not None:
+        if not self.discrete:  # the continuous controller must not pull the mast back
+            self.agent.robot.set_qvel(torch.zeros_like(q))
             self.agent.controller.reset()
         if self.gpu_sim_enabled:
             self.scene._gpu_apply_all()
@@ -305,16 +307,21 @@ class VistaObjectNavEnv(BaseEnv):
     # ---------------------------------------------------------------- evaluate
     def _render_frame(self) -> dict[str, torch.Tensor]:
         data = self._get_obs_sensor_data()[self.CAMERA_UID]
-        params = self.get_sensor_params()[self.CAMERA_UID]
+        if self._intrinsics is None:  # fixed per reconfiguration
+            self._intrinsics = self.get_sensor_params()[self.CAMERA_UID]["intrinsic_cv"].float()
         seg_raw = data["segmentation"][..., 0].long()
-        seg = torch.stack(
-            [lut[seg_raw[i].clamp(0, len(lut) - 1)] for i, lut in enumerate(self._seg_luts)]
-        )
+        if len(self._seg_luts) == 1:
+            lut = self._seg_luts[0]
+            seg = lut[seg_raw.clamp(0, len(lut) - 1)]
+        else:
+            seg = torch.stack(
+                [lut[seg_raw[i].clamp(0, len(lut) - 1)] for i, lut in enumerate(self._seg_luts)]
+            )
         return {
             "rgb": data["rgb"],
             "depth": data["depth"][..., 0].float() / 1000.0,
             "segmentation": seg.int(),
-            "intrinsics": params["intrinsic_cv"].float(),
+            "intrinsics": self._intrinsics,
         }
 
     def evaluate(self) -> dict[str, Any]:

@@ -242,8 +242,8 @@ class ShortestPathFollower:
             if plan:
                 self._plan = (id(self._field(goal)), pose, plan)
                 return self._planned_action(goal, pose)
-            if best_i is None:
-                return ROTATE_LEFT
+        if best_i is None:  # no move is possible from here at all
+            return ROTATE_LEFT
         k = int(ks[best_i])
         if k == 0:
             return MOVE_AHEAD
