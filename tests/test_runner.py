@@ -567,3 +567,84 @@ def test_cli_datasets_delegate(monkeypatch):
     )
     assert seen["gen"] == (["mini", "val"], "/tmp/x", 2)
     assert main(["datasets", "verify"]) == 1
+
+
+# --------------------------------------------------------------------------- R2R scoring (fake env)
+
+
+def fake_r2r_episodes(n=4):
+    """R2R-task episodes on the fake corridor: the goal is x = l; the reference path is the lattice
+    points the fake oracle walks, so its nDTW is exactly 1."""
+    es = fake_episodes(n=n)
+    for i, ep in enumerate(es.episodes):
+        l_ = ep["shortest_path_length"]
+        k = int(round(l_ / 0.25))
+        ep.update(
+            {
+                "task": "r2r",
+                "object_type": "route",
+                "target_instance_id": "",
+                "goal_position": [l_, 0.0, 0.0],
+                "reference_path": [[0.25 * j, 0.0, 0.0] for j in range(k + 1)],
+                "instruction": f"walk {l_} m along the corridor ({i})",
+            }
+        )
+        ep["instructions"] = [ep["instruction"]] * 3
+    return es
+
+
+class InstructionPolicy(BasePolicy):
+    """Checks that the instruction arrives in reset and in every observation; then stops at once."""
+
+    def reset(self, task):
+        super().reset(task)
+        assert task.task == "r2r" and task.instruction.startswith("walk ")
+        self.instruction = task.instruction
+
+    def act(self, observation):
+        assert observation["instruction"] == self.instruction
+        return "Stop"
+
+
+def test_r2r_oracle_records_and_summary(tmp_path):
+    res = evaluate(cfg(tmp_path / "run"), episode_set=fake_r2r_episodes())
+    assert res.errors == 0 and len(res.records) == 4
+    for r in res.records:
+        assert r["task"] == "r2r" and r["success"] is True and r["failure_mode"] == "success"
+        assert r["ndtw"] == pytest.approx(1.0) and r["sdtw"] == pytest.approx(1.0)
+        assert r["spl"] == pytest.approx(1.0) and r["oracle_success"] is True
+        assert r["instruction"].startswith("walk ")
+        assert r["reference_path"][0] == [0.0, 0.0, 0.0] and len(r["reference_path"][0]) == 3
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["metrics"]["ndtw"]["mean"] == pytest.approx(1.0) and s["metrics"]["ndtw"]["n"] == 4
+    assert s["metrics"]["sdtw"]["mean"] == pytest.approx(1.0)
+    md = (tmp_path / "run" / "summary.md").read_text()
+    assert "ndtw (nDTW)" in md and "sdtw (SDTW)" in md
+
+
+def test_r2r_success_is_geodesic_within_3m(tmp_path):
+    """Stop at the start: success iff the goal is < 3.0 m away (strict); nDTW by hand."""
+    es = fake_r2r_episodes(n=1)
+    ep = es.episodes[0]
+    ep["id"] = "near"
+    far = json.loads(json.dumps(ep))
+    far.update({"id": "far", "shortest_path_length": 3.0, "goal_position": [3.0, 0.0, 0.0]})
+    far["reference_path"] = [[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]]
+    es.episodes.append(far)
+    res = evaluate(cfg(tmp_path / "run", agent=f"{HERE}:InstructionPolicy"), episode_set=es)
+    by_id = {r["episode_id"]: r for r in res.records}
+    near, far_r = by_id["near"], by_id["far"]
+    assert near["termination"] == "stop" and near["steps"] == 1
+    # l = 0.25: stopping at the start (d = 0.25 < 3) succeeds, p = 0 <= l so SPL = 1
+    assert near["success"] is True and near["spl"] == 1.0
+    # d = 3.0 exactly fails; nDTW = exp(-DTW / (|R| * 3)), DTW = 0 + 3 (P = [0], R = [0, 3])
+    assert far_r["success"] is False and far_r["failure_mode"] == "vision"
+    assert far_r["oracle_success"] is False and far_r["sdtw"] == 0.0
+    assert far_r["ndtw"] == pytest.approx(np.exp(-3.0 / (2 * 3.0)))
+
+
+def test_objectnav_records_have_no_r2r_fields(tmp_path):
+    res = evaluate(cfg(tmp_path / "run", episodes=2), episode_set=fake_episodes())
+    for r in res.records:
+        assert not {"ndtw", "sdtw", "reference_path"} & set(r)
+    assert "ndtw" not in res.summary["metrics"]

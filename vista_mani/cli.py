@@ -4,8 +4,8 @@
         --out runs/oracle-val [--preset cow] [--seed 0] [--resume] [--video] [--agent-opt k=v ...]
     vista-mani report runs/oracle-val runs/random-val --out docs/report.md
     vista-mani agents list
-    vista-mani datasets generate [--splits val mini] [--root DIR] [--workers N]
-    vista-mani datasets verify [--splits val] [--root DIR]
+    vista-mani datasets generate [--task objectnav|r2r] [--splits val mini] [--root DIR] [--workers N]
+    vista-mani datasets verify [--task objectnav|r2r] [--splits val] [--root DIR]
 
 Exit status: 0 on success, 1 when a run or check fails, 2 for bad input (the message names the
 option, file or field and the value; nothing is half written).
@@ -187,7 +187,12 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=fmt,
     )
     e.add_argument("--env", default="VistaObjectNav-v1", help="environment id")
-    e.add_argument("--split", default="val", help="episode split (train, val, test, mini)")
+    e.add_argument(
+        "--split",
+        default="val",
+        help="episode split (objectnav: train, val, test, mini; VistaR2R-v1: train, val_seen, "
+        "val_unseen, test, mini)",
+    )
     e.add_argument(
         "--agent",
         default="oracle",
@@ -283,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Generate RoboTHOR-format episode data sets and their manifest.",
         formatter_class=fmt,
     )
+    dg.add_argument("--task", choices=("objectnav", "r2r"), default="objectnav", help="which task's data sets")  # fmt: skip
     dg.add_argument("--splits", nargs="+", default=None, metavar="SPLIT", help="splits to generate (default: all)")  # fmt: skip
     dg.add_argument("--root", default=None, metavar="DIR", help="output root (default: the packaged data directory)")  # fmt: skip
     dg.add_argument("--workers", type=_positive_int, default=1, help="worker processes")
@@ -294,6 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
         "manifest.",
         formatter_class=fmt,
     )
+    dv.add_argument("--task", choices=("objectnav", "r2r"), default="objectnav", help="which task's data sets")  # fmt: skip
     dv.add_argument("--splits", nargs="+", default=None, metavar="SPLIT", help="splits to verify (default: all)")  # fmt: skip
     dv.add_argument("--root", default=None, metavar="DIR", help="data set root")
     dv.set_defaults(func=cmd_datasets_verify)

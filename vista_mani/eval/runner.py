@@ -32,6 +32,14 @@ that cannot even start (environment or policy construction fails) aborts the run
 
 The trajectory is ``info["agent_pose"]`` ([x, y, z, yaw_deg, horizon_deg]) after reset and after every
 step; the runner reads it for bookkeeping, the policy never sees ``info``.
+
+Tasks: the split is loaded for the environment's task (:func:`env_task`: the class attribute ``TASK`` of
+a registered ManiSkill env, else ``"objectnav"``). An episode whose ``task`` is ``"r2r"`` is scored
+with the R2R rules (:func:`r2r_metrics`: success = Stop with geodesic ``distance_to_goal`` < 3.0 m,
+oracle success = that distance < 3.0 m at some step, SPL with the episode's ``shortest_path_length``,
+nDTW / SDTW against ``reference_path``), its record adds ``reference_path``, ``ndtw`` and ``sdtw``, and
+the summary adds ``ndtw`` / ``sdtw``. When an episode has an ``instruction`` (or ``description``), the
+policy gets it in ``TaskSpec.instruction`` and as ``observation["instruction"]`` at every step.
 """
 
 from __future__ import annotations
@@ -74,6 +82,10 @@ STOP = ACTION_NAMES.index("Stop")
 #: Fields a resumed run must share with the records already in episodes.jsonl.
 RESUME_KEYS = ("env", "split", "preset", "resolution", "agent", "agent_options", "seed_base")
 _ERROR_MAX_CHARS = 4000
+#: R2R success / oracle success / nDTW threshold (SPEC section 4), metres.
+R2R_SUCCESS_DISTANCE = 3.0
+#: Per-episode metrics added to R2R records and summaries.
+R2R_SUMMARY_METRICS = ("ndtw", "sdtw")
 
 
 class EvalConfigError(ValueError):
@@ -165,6 +177,25 @@ def _is_maniskill_env(env: Any) -> bool:
     return any(c.__module__.startswith("mani_skill") for c in type(env.unwrapped).__mro__)
 
 
+def env_task(env_id: str) -> str:
+    """The task of an environment id: ``TASK`` of its registered ManiSkill class, else "objectnav"."""
+    if ":" in env_id:
+        return "objectnav"
+    try:
+        from mani_skill.utils.registration import REGISTERED_ENVS
+
+        import vista_mani.envs  # noqa: F401  (registers the environments)
+    except ImportError:
+        return "objectnav"
+    spec = REGISTERED_ENVS.get(env_id)
+    return str(getattr(getattr(spec, "cls", None), "TASK", "objectnav"))
+
+
+def _episode_instruction(ep: Mapping[str, Any]) -> str | None:
+    v = ep.get("instruction", ep.get("description"))
+    return None if v is None else str(v)
+
+
 def _make_env(setup: WorkerSetup) -> Any:
     import gymnasium as gym
 
@@ -217,6 +248,7 @@ class EpisodeRunner:
         self._env_broken = False
         self._topdowns: dict[str, Any] = {}
         self._warned_topdown = False
+        self._instruction: str | None = None
 
     def close(self) -> None:
         with contextlib.suppress(Exception):
@@ -224,8 +256,12 @@ class EpisodeRunner:
 
     def _policy_obs(self, obs: Mapping[str, Any]) -> dict:
         if self.setup.privileged:
-            return dict(obs)
-        return {k: v for k, v in obs.items() if k not in PRIVILEGED_KEYS}
+            out = dict(obs)
+        else:
+            out = {k: v for k, v in obs.items() if k not in PRIVILEGED_KEYS}
+        if self._instruction is not None:
+            out["instruction"] = self._instruction
+        return out
 
     def _video(self, ep: dict) -> Any:
         if not self.setup.video_dir:
@@ -261,6 +297,7 @@ class EpisodeRunner:
         info: Mapping[str, Any] = {}
         video = None
         video_path = None
+        self._instruction = _episode_instruction(ep)
 
         def observe(info_: Mapping[str, Any]) -> None:
             nonlocal seen
@@ -350,7 +387,7 @@ class EpisodeRunner:
         return TaskSpec(
             task=str(ep.get("task", "objectnav")),
             target_category=str(ep["object_type"]),
-            instruction=ep.get("instruction", ep.get("description")),
+            instruction=_episode_instruction(ep),
             preset=dict(self.setup.preset),
             episode_id=str(ep["id"]),
             action_names=ACTION_NAMES,
@@ -368,19 +405,22 @@ class EpisodeRunner:
                 env_success = bool(_scalar(info, "success", False)) if info else None
                 from vista_mani.eval.metrics import episode_metrics
 
-                metrics = episode_metrics(
-                    stopped=termination == "stop",
-                    horizontal_distance=hdist[-1],
-                    target_visible=final_visible,
-                    shortest_path_length=float(ep["shortest_path_length"]),
-                    positions=[p[:3] for p in traj],
-                    geodesic_distances=geo,
-                    horizontal_distances=hdist,
-                    target_ever_seen=seen,
-                    termination=termination,
-                    success_distance=s.success_distance,
-                    steps=steps,
-                )
+                if _is_r2r(ep):
+                    metrics = r2r_metrics(ep, traj, geo, termination, steps)
+                else:
+                    metrics = episode_metrics(
+                        stopped=termination == "stop",
+                        horizontal_distance=hdist[-1],
+                        target_visible=final_visible,
+                        shortest_path_length=float(ep["shortest_path_length"]),
+                        positions=[p[:3] for p in traj],
+                        geodesic_distances=geo,
+                        horizontal_distances=hdist,
+                        target_ever_seen=seen,
+                        termination=termination,
+                        success_distance=s.success_distance,
+                        steps=steps,
+                    )
             except Exception as e:
                 termination = "error"
                 error = (error + "\n" if error else "") + "metrics failed: " + _short_traceback(e)
@@ -405,6 +445,8 @@ class EpisodeRunner:
                 "trajectory": traj,
             }
         )
+        if _is_r2r(ep):
+            base.update({k: metrics.get(k, 0.0) for k in R2R_SUMMARY_METRICS})
         return base
 
 
@@ -434,6 +476,54 @@ def base_record(ep: dict, index: int, s: WorkerSetup, seed: int) -> dict:
         "target_position": None if tp is None else [float(v) for v in tp],
         "instruction": ep.get("instruction", ep.get("description")),
         "shortest_path_length": float(ep["shortest_path_length"]),
+        **(
+            {"reference_path": [[float(v) for v in p] for p in ep.get("reference_path") or []]}
+            if _is_r2r(ep)
+            else {}
+        ),
+    }
+
+
+def _is_r2r(ep: Mapping[str, Any]) -> bool:
+    return ep.get("task") == "r2r"
+
+
+def r2r_metrics(
+    ep: Mapping[str, Any],
+    traj: Sequence[Sequence[float]],
+    geo: Sequence[float],
+    termination: str,
+    steps: int,
+) -> dict:
+    """Per-episode metrics of an R2R episode (SPEC section 4).
+
+    success = Stop and final geodesic distance < 3.0 m; spl / soft_spl with l = the episode's
+    ``shortest_path_length`` (geodesic, start to goal point); oracle_success = the geodesic distance
+    was < 3.0 m at some step; ndtw = nDTW of the trajectory positions against ``reference_path``
+    (threshold 3.0 m), sdtw = success * ndtw. Failure taxonomy: a timeout that never came within
+    3.0 m is "exploration", one that did is "planning", a Stop elsewhere is "vision".
+    """
+    from vista_mani.eval import metrics as M
+
+    stopped = termination == "stop"
+    positions = [p[:3] for p in traj]
+    d_t = float(geo[-1])
+    p = M.path_length(positions)
+    l_ = float(ep["shortest_path_length"])
+    success = M.r2r_success(stopped, d_t, R2R_SUCCESS_DISTANCE)
+    reached = M.oracle_success(geo, R2R_SUCCESS_DISTANCE, strict=True)
+    nd = M.ndtw(positions, ep["reference_path"], R2R_SUCCESS_DISTANCE)
+    return {
+        "success": success,
+        "spl": M.spl(success, l_, p),
+        "soft_spl": M.soft_spl(d_t, l_, p),
+        "distance_to_goal": d_t,
+        "oracle_success": reached,
+        "trajectory_length": p,
+        "steps": int(steps),
+        "failure_mode": M.failure_mode(termination, success, reached),
+        "ndtw": nd,
+        "sdtw": nd if success else 0.0,
     }
 
 
@@ -482,6 +572,8 @@ def crash_record(ep: dict, index: int, s: WorkerSetup, message: str) -> dict:
             "wall_time_s": 0.0,
         }
     )
+    if _is_r2r(ep):
+        rec.update({k: 0.0 for k in R2R_SUMMARY_METRICS})
     return rec
 
 
@@ -647,10 +739,11 @@ def _load_episodes(config: EvalConfig) -> Any:
         from vista_mani.envs.episodes import load_split
     except ImportError as e:
         raise EvalConfigError(f"cannot load episode splits: {e}") from e
+    task = env_task(config.env_id)
     try:
         if config.dataset_root is not None:
-            return load_split(config.split, root=Path(config.dataset_root))
-        return load_split(config.split)
+            return load_split(config.split, task=task, root=Path(config.dataset_root))
+        return load_split(config.split, task=task)
     except (KeyError, FileNotFoundError, ValueError) as e:
         raise EvalConfigError(f"--split {config.split!r}: {e}") from e
 
@@ -751,6 +844,33 @@ def prepare(config: EvalConfig, episode_set: Any = None) -> dict:
     }
 
 
+def _add_path_fidelity(out: Path, summary: dict, records: list[dict], seed: int) -> dict:
+    """Add nDTW / SDTW (R2R) to summary.json's metrics and a table of them to summary.md."""
+    from vista_mani.eval import stats
+
+    s = stats.summarize(records, list(R2R_SUMMARY_METRICS), seed=seed)
+    summary = dict(summary)
+    summary["metrics"] = {**summary.get("metrics", {}), **R.to_jsonable(s["metrics"])}
+    summary["invalid"] = {**summary.get("invalid", {}), **s["invalid"]}
+    R.atomic_write_json(out / R.SUMMARY_JSON, summary)
+    rows = [
+        {
+            "metric": f"{name} ({name.upper() if name == 'sdtw' else 'nDTW'})",
+            "estimate": summary["metrics"][name],
+            "n": summary["metrics"][name].get("n"),
+            "invalid": summary["invalid"].get(name, 0),
+        }
+        for name in R2R_SUMMARY_METRICS
+    ]
+    md = (
+        R.render_summary_md(summary).rstrip("\n")
+        + "\n\n## Path fidelity (R2R, threshold 3.0 m)\n\n"
+    )
+    md += stats.format_table(rows, ["metric", "estimate", "n", "invalid"]).rstrip("\n") + "\n"
+    R.atomic_write_text(out / R.SUMMARY_MD, md)
+    return summary
+
+
 def evaluate(config: EvalConfig, episode_set: Any = None) -> EvalResult:
     """Run (or resume) an evaluation and write its results; see the module docstring.
 
@@ -821,6 +941,8 @@ def evaluate(config: EvalConfig, episode_set: Any = None) -> EvalResult:
     )
     out.mkdir(parents=True, exist_ok=True)
     summary = R.write_summary(out, records, provenance, plan["order"], seed=config.seed)
+    if any(_is_r2r(r) for r in records):
+        summary = _add_path_fidelity(out, summary, records, config.seed)
     return EvalResult(
         out=out,
         records=records,
