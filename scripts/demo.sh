@@ -6,7 +6,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 bash scripts/setup.sh
-EPISODES="${EPISODES:-60}"
+EPISODES="${EPISODES:-120}"
 WORKERS="${WORKERS:-2}"
 OUT="${OUT:-runs/demo}"
 VM=.venv/bin/vista-mani

@@ -92,6 +92,8 @@ class VistaObjectNavEnv(BaseEnv):
 
     CAMERA_UID = "nav_cam"
     TASK = "objectnav"
+    STATE_CLASS = _EpisodeState
+    """Per-episode bookkeeping (goal fields, pose); task subclasses swap in their own."""
 
     def __init__(
         self,
@@ -228,7 +230,7 @@ class VistaObjectNavEnv(BaseEnv):
             geom = scene_geometry(
                 scene.to_json(), self.preset.agent_radius, self.preset.camera_height
             )
-            states.append(_EpisodeState(ep, scene, geom, self.preset))
+            states.append(self.STATE_CLASS(ep, scene, geom, self.preset))
         self._states = states
         self._followers = [
             ShortestPathFollower(

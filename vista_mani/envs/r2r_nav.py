@@ -11,9 +11,8 @@ from mani_skill.utils.registration import register_env
 
 from . import r2r_dataset
 from .actions import STOP, AgentPose
-from .geometry import SceneGeometry, scene_geometry
+from .geometry import SceneGeometry
 from .object_nav import VistaObjectNavEnv
-from .oracle import ShortestPathFollower
 from .presets import Preset
 from .scene_spec import SceneSpec
 
@@ -79,6 +78,7 @@ class VistaR2REnv(VistaObjectNavEnv):
     """
 
     TASK = "r2r"
+    STATE_CLASS = _R2RState
 
     def __init__(self, *args, split: str = "val_unseen", **kwargs):
         super().__init__(*args, split=split, **kwargs)
@@ -88,31 +88,6 @@ class VistaR2REnv(VistaObjectNavEnv):
         for e in eps:
             r2r_dataset.validate_r2r_episode(e)
         return eps
-
-    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
-        if self._pending is None:
-            self._pending = self._episodes_for_reset(2022, {})
-        states = []
-        for i, ep in enumerate(self._pending):
-            scene = self._scenes[i]
-            geom = scene_geometry(
-                scene.to_json(), self.preset.agent_radius, self.preset.camera_height
-            )
-            states.append(_R2RState(ep, scene, geom, self.preset))
-        self._states = states
-        self._followers = [
-            ShortestPathFollower(
-                s.geom,
-                step_size=self.preset.step_size,
-                rotate_deg=self.preset.rotate_deg,
-                look_deg=self.preset.look_deg,
-            )
-            for s in states
-        ]
-        for f in self._followers:
-            f.reset()
-        self._teleport()
-        self._pending = None
 
     def evaluate(self) -> dict[str, Any]:
         self._frame = self._render_frame()
