@@ -6,6 +6,7 @@
     vista-mani agents list
     vista-mani datasets generate [--task objectnav|r2r] [--splits val mini] [--root DIR] [--workers N]
     vista-mani datasets verify [--task objectnav|r2r] [--splits val] [--root DIR]
+    vista-mani datasets stats [--task objectnav|r2r|all] [--out docs/datasets]
 
 Exit status: 0 on success, 1 when a run or check fails, 2 for bad input (the message names the
 option, file or field and the value; nothing is half written).
@@ -163,6 +164,15 @@ def cmd_datasets_verify(args: argparse.Namespace) -> int:
     return _datasets(args, "verify_cli")
 
 
+def cmd_datasets_stats(args: argparse.Namespace) -> int:
+    from vista_mani.eval.dataset_stats import stats_cli
+
+    try:
+        return int(stats_cli(args) or 0)
+    except (KeyError, ValueError, FileNotFoundError) as e:
+        return _error("vista-mani datasets stats", str(e), EXIT_USAGE)
+
+
 # --------------------------------------------------------------------------- parser
 
 
@@ -304,6 +314,19 @@ def build_parser() -> argparse.ArgumentParser:
     dv.add_argument("--splits", nargs="+", default=None, metavar="SPLIT", help="splits to verify (default: all)")  # fmt: skip
     dv.add_argument("--root", default=None, metavar="DIR", help="data set root")
     dv.set_defaults(func=cmd_datasets_verify)
+    ds = dsub.add_parser(
+        "stats",
+        help="data set statistics, histograms and example route maps",
+        description="Print per-split statistics (counts, path lengths, categories / rooms, "
+        "instruction lengths, vocabulary) and write OUT/STATS.md, histograms and example maps (PNG).",
+        formatter_class=fmt,
+    )
+    ds.add_argument("--task", choices=("objectnav", "r2r", "all"), default="all", help="which task's data sets")  # fmt: skip
+    ds.add_argument("--out", default="docs/datasets", metavar="DIR", help="output directory")
+    ds.add_argument("--splits", nargs="+", default=None, metavar="SPLIT", help="splits to describe (default: all)")  # fmt: skip
+    ds.add_argument("--root", default=None, metavar="DIR", help="data set root")
+    ds.add_argument("--examples", type=_nonneg_int, default=10, metavar="N", help="R2R example maps (first N of val_unseen)")  # fmt: skip
+    ds.set_defaults(func=cmd_datasets_stats)
     return p
 
 

@@ -1,0 +1,64 @@
+"""`vista-mani datasets stats` on the mini splits: Markdown counts, valid PNGs, vocabulary."""
+
+from __future__ import annotations
+
+import struct
+
+from vista_mani.envs.episodes import load_split
+from vista_mani.eval import dataset_stats as DS
+
+PNG_SIG = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_size(path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == PNG_SIG, path
+    assert data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_tokenize_and_vocabulary_hand_count():
+    texts = ["Turn left.", "turn LEFT, then stop", "Pass the open-shelf TV stand; stop."]
+    assert DS.tokenize(texts[2]) == ["pass", "the", "open", "shelf", "tv", "stand", "stop"]
+    # turn left then stop pass the open shelf tv stand
+    assert DS.vocabulary_size(texts) == 10
+    assert DS.vocabulary_size([]) == 0
+
+
+def test_stats_on_mini_splits(tmp_path, capsys):
+    from vista_mani.cli import main
+
+    rc = main(["datasets", "stats", "--task", "all", "--splits", "mini", "--examples", "2",
+               "--out", str(tmp_path)])  # fmt: skip
+    assert rc == 0
+    md = (tmp_path / "STATS.md").read_text()
+    assert md in capsys.readouterr().out
+    on = load_split("mini", task="objectnav")
+    r2r = load_split("mini", task="r2r")
+    assert f"| mini | {len(on)} | {len({e['scene'] for e in on.episodes})} |" in md
+    assert (
+        f"| mini | {len(r2r)} | {len({e['scene'] for e in r2r.episodes})} | {3 * len(r2r)} |" in md
+    )
+    texts = [t for e in r2r.episodes for t in e["instructions"]]
+    assert f"| {DS.vocabulary_size(texts)} |" in md
+    for cat in {e["object_type"] for e in on.episodes}:
+        n = sum(e["object_type"] == cat for e in on.episodes)
+        assert f"| {cat} | {n} |" in md
+    pngs = ["objectnav_path_length.png", "r2r_path_length.png", "r2r_instruction_length.png",
+            "r2r_example_01.png", "r2r_example_02.png"]  # fmt: skip
+    for name in pngs:
+        assert f"]({name})" in md
+        w, h = _png_size(tmp_path / name)
+        assert w >= 300 and h >= 200
+    assert r2r.episodes[0]["instructions"][0] in md
+    assert not (tmp_path / "r2r_example_03.png").exists()
+
+
+def test_unknown_split_is_a_usage_error(tmp_path, capsys):
+    from vista_mani.cli import main
+
+    assert (
+        main(["datasets", "stats", "--task", "r2r", "--splits", "nope", "--out", str(tmp_path)])
+        == 2
+    )
+    assert "nope" in capsys.readouterr().err
