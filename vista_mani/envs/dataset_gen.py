@@ -39,7 +39,9 @@ CHECK_PRESET = "cow"
 MINI_EPISODES = 12
 
 
-def _follower_check(geom, follower, goal, target_index, start: AgentPose, preset, budget: int) -> bool:
+def _follower_check(
+    geom, follower, goal, target_index, start: AgentPose, preset, budget: int
+) -> bool:
     """Run the follower on the geometry alone; True when it stops with the success test met.
 
     Visibility is the environment's own rule, evaluated without a renderer: >= min_target_pixels in a
@@ -56,14 +58,30 @@ def _follower_check(geom, follower, goal, target_index, start: AgentPose, preset
         visible = False
         if hd < preset.success_distance:
             px = geometric_target_pixels(
-                geom, target_index, pose.x, pose.y, pose.yaw, pose.horizon, preset.width, preset.height,
-                preset.vfov_deg, scale=1.0,
+                geom,
+                target_index,
+                pose.x,
+                pose.y,
+                pose.yaw,
+                pose.horizon,
+                preset.width,
+                preset.height,
+                preset.vfov_deg,
+                scale=1.0,
             )
-            visible = px >= need and geom.line_of_sight(target_index, np.array([pose.x, pose.y, eye_h]))
+            visible = px >= need and geom.line_of_sight(
+                target_index, np.array([pose.x, pose.y, eye_h])
+            )
         a = follower.act(goal, pose, visible)
         if a == STOP:
             return visible
-        new = next_pose(pose, a, step_size=preset.step_size, rotate_deg=preset.rotate_deg, look_deg=preset.look_deg)
+        new = next_pose(
+            pose,
+            a,
+            step_size=preset.step_size,
+            rotate_deg=preset.rotate_deg,
+            look_deg=preset.look_deg,
+        )
         if a == 0 and not geom.move_allowed(pose.x, pose.y, new.x, new.y):
             return False
         pose = new

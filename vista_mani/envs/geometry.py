@@ -480,8 +480,16 @@ def goal_field(
 
 
 def geometric_target_pixels(
-    geom: SceneGeometry, instance_index: int, x: float, y: float, yaw_deg: float, horizon_deg: float,
-    width: int, height: int, vfov_deg: float, scale: float = 0.5,
+    geom: SceneGeometry,
+    instance_index: int,
+    x: float,
+    y: float,
+    yaw_deg: float,
+    horizon_deg: float,
+    width: int,
+    height: int,
+    vfov_deg: float,
+    scale: float = 0.5,
 ) -> int:
     """Target pixels the camera would see, by ray casting a pinhole image (``scale`` x the resolution).
 
@@ -491,7 +499,9 @@ def geometric_target_pixels(
     """
     w, h = max(1, int(round(width * scale))), max(1, int(round(height * scale)))
     f = (h / 2.0) / math.tan(math.radians(vfov_deg) / 2.0)
-    intr = o3d.core.Tensor(np.array([[f, 0, w / 2.0], [0, f, h / 2.0], [0, 0, 1]], dtype=np.float64))
+    intr = o3d.core.Tensor(
+        np.array([[f, 0, w / 2.0], [0, f, h / 2.0], [0, 0, 1]], dtype=np.float64)
+    )
     r = camera_rotation(yaw_deg, horizon_deg)
     eye = np.array([x, y, geom.camera_height])
     extr = np.eye(4)

@@ -45,7 +45,9 @@ class FollowerGoal:
     field: np.ndarray  # geodesic distance to the follower's (slightly stricter) success region
     target_index: int
     target_center: np.ndarray  # (3,)
-    success_field: np.ndarray | None = None  # distance to the success region itself (for re-planning)
+    success_field: np.ndarray | None = (
+        None  # distance to the success region itself (for re-planning)
+    )
 
 
 def view_towards(
@@ -71,7 +73,9 @@ def follower_goal(
         field = goal_field(geom, target_index, success_distance)
     samples = geom.target_samples(target_index)
     center = 0.5 * (samples.min(axis=0) + samples.max(axis=0))
-    return FollowerGoal(field, target_index, center, goal_field(geom, target_index, success_distance))
+    return FollowerGoal(
+        field, target_index, center, goal_field(geom, target_index, success_distance)
+    )
 
 
 class ShortestPathFollower:
@@ -224,7 +228,9 @@ class ShortestPathFollower:
         # two-step lookahead: after each first move, the best second move (small penalty per turn)
         e2, ok2 = self._ends(e1, ks * self.rot + pose.yaw)
         c2 = np.where(
-            ok2, self.geom.lookup_many(self._field(goal), e2.reshape(-1, 2)).reshape(ok2.shape), np.inf
+            ok2,
+            self.geom.lookup_many(self._field(goal), e2.reshape(-1, 2)).reshape(ok2.shape),
+            np.inf,
         )
         c2 = c2 + 1e-3 * np.abs(ks - ks[:, None])
         cost = np.where(ok1, np.minimum(c1, c2.min(axis=1)), np.inf)
@@ -251,7 +257,9 @@ class ShortestPathFollower:
 
     def desired_view(self, goal: FollowerGoal, pose: AgentPose) -> tuple[float, float]:
         """(yaw, horizon) in degrees, on the action lattice, that point the camera at the target."""
-        return view_towards(goal.target_center, pose.x, pose.y, self.geom.camera_height, self.rot, self.look)
+        return view_towards(
+            goal.target_center, pose.x, pose.y, self.geom.camera_height, self.rot, self.look
+        )
 
     def _face_and_stop(self, goal: FollowerGoal, pose: AgentPose, target_visible: bool) -> int:
         if target_visible:

@@ -974,16 +974,22 @@ def check_targets_findable(spec: SceneSpec) -> None:
         region = geom.goal_region(ti, 1.0, ORACLE_MARGIN) & main
         cells = np.stack(np.nonzero(region), axis=1)
         if len(cells) < MIN_GOAL_CELLS:
-            raise SceneGenerationError(f"{spec.scene_id}: target {inst.id} cannot be seen from the main area")
+            raise SceneGenerationError(
+                f"{spec.scene_id}: target {inst.id} cannot be seen from the main area"
+            )
         samples = geom.target_samples(ti)
         center = 0.5 * (samples.min(axis=0) + samples.max(axis=0))
         good = 0
-        for x, y in geom.frame.to_world(cells[np.linspace(0, len(cells) - 1, VIEW_PROBES).astype(int)]):
+        for x, y in geom.frame.to_world(
+            cells[np.linspace(0, len(cells) - 1, VIEW_PROBES).astype(int)]
+        ):
             yaw, horizon = view_towards(center, x, y, geom.camera_height, 30.0, 30.0)
             px = geometric_target_pixels(geom, ti, x, y, yaw, horizon, 224, 224, 90.0, scale=0.5)
             good += px >= 2 * min_target_pixels(224, 224)
         if good < 2:
-            raise SceneGenerationError(f"{spec.scene_id}: target {inst.id} shows too few pixels from nearby")
+            raise SceneGenerationError(
+                f"{spec.scene_id}: target {inst.id} shows too few pixels from nearby"
+            )
 
 
 @lru_cache(maxsize=256)
