@@ -7,7 +7,13 @@ import pytest
 from handmade import handmade_scene
 
 from vista_mani.envs.actions import STOP, AgentPose, next_pose
-from vista_mani.envs.geometry import SceneGeometry, goal_field, points_in_view, visible_in_view
+from vista_mani.envs.geometry import (
+    SceneGeometry,
+    geometric_target_pixels,
+    goal_field,
+    min_target_pixels,
+    points_in_view,
+)
 from vista_mani.envs.oracle import ORACLE_MARGIN, FollowerGoal, ShortestPathFollower
 
 
@@ -98,11 +104,9 @@ def test_follower_reaches_and_sees_target(geom):
     pose = AgentPose(1.5, 1.0, 180.0, 0.0)
     for _ in range(100):
         hd = geom.horizontal_distance(ti, pose.x, pose.y)
-        vis = (
-            hd < 1.0
-            and visible_in_view(geom, ti, pose.x, pose.y, pose.yaw, pose.horizon, 224, 224, 90.0)
-            >= 4
-        )
+        vis = hd < 1.0 and geometric_target_pixels(
+            geom, ti, pose.x, pose.y, pose.yaw, pose.horizon, 224, 224, 90.0, scale=1.0
+        ) >= min_target_pixels(224, 224)
         a = fol.act(goal, pose, vis)
         if a == STOP:
             break

@@ -15,7 +15,6 @@ import argparse
 import hashlib
 import json
 import math
-import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -25,7 +24,7 @@ import numpy as np
 
 from . import splits
 from .actions import STOP, AgentPose, next_pose
-from .episodes import data_root, load_split, validate_episode, write_split
+from .episodes import data_root, load_split, validate_episode, write_manifest, write_split
 from .geometry import SceneGeometry, geometric_target_pixels, goal_field, min_target_pixels
 from .oracle import ShortestPathFollower, follower_goal
 from .presets import get_preset
@@ -238,9 +237,7 @@ def generate_all(split_names: list[str], root: Path | None = None, workers: int 
             f"[datasets] {split}: {len(eps)} episodes, rejected {rej}, sha256 {sha[:12]}",
             file=sys.stderr,
         )
-    tmp = manifest_path.with_suffix(f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, manifest_path)
+    write_manifest(manifest_path, manifest)
     return manifest
 
 

@@ -100,6 +100,14 @@ def write_split(path: Path, episodes: list[dict]) -> str:
     return hashlib.sha256(raw).hexdigest()
 
 
+def write_manifest(path: Path, manifest: dict) -> None:
+    """Write a data set manifest atomically (sorted keys, so reruns give identical bytes)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
 @dataclass
 class EpisodeSet:
     """A loaded split: its episodes in evaluation order and the sha256 of their canonical JSONL."""

@@ -131,7 +131,10 @@ class SceneGeometry:
         clearance = ndimage.distance_transform_edt(~self.occupied) * GRID_RES
         self.clearance = clearance
         self.navigable = clearance > self.agent_radius
+        self.components, _ = ndimage.label(self.navigable, structure=np.ones((3, 3)))
+        """8-connected components of the navigable cells (label 0 = not navigable)."""
         self._samples: dict[int, np.ndarray] = {}
+        self.goal_fields: dict[tuple[int, float, float], np.ndarray] = {}
         self._trees: dict[int, cKDTree] = {}
 
     # --------------------------------------------------------------- occupancy
@@ -298,18 +301,23 @@ class SceneGeometry:
         region[rows[seen], cols[seen]] = True
         return region
 
-    def distance_field(self, goal: np.ndarray) -> np.ndarray:
-        """Geodesic distance (m) from every navigable cell to the goal cells; inf where unreachable."""
+    def distance_field(self, goal: np.ndarray, speed: np.ndarray | None = None) -> np.ndarray:
+        """Geodesic distance (m) from every navigable cell to the goal cells; inf where unreachable.
+
+        With ``speed`` (grid-shaped, > 0) it is the fast-marching travel time instead, which shapes paths
+        (e.g. away from walls) while staying 0 on the goal.
+        """
         out = np.full(self.frame.shape, np.inf)
         goal = goal & self.navigable
         if not goal.any():
             return out
-        labels, _ = ndimage.label(self.navigable, structure=np.ones((3, 3)))
-        comps = np.unique(labels[goal])
-        reach = np.isin(labels, comps[comps > 0])
-        phi = np.where(goal, -1.0, 1.0)
-        phi = np.ma.MaskedArray(phi, mask=~reach)
-        d = skfmm.distance(phi, dx=GRID_RES)
+        comps = np.unique(self.components[goal])
+        reach = np.isin(self.components, comps[comps > 0])
+        phi = np.ma.MaskedArray(np.where(goal, -1.0, 1.0), mask=~reach)
+        if speed is None:
+            d = skfmm.distance(phi, dx=GRID_RES)
+        else:
+            d = skfmm.travel_time(phi, speed, dx=GRID_RES)
         dd = np.ma.filled(d, np.inf).astype(float)
         dd = np.where(goal, 0.0, np.maximum(dd, 0.0))
         out[reach] = dd[reach]
@@ -437,46 +445,18 @@ def points_in_view(
     return (z > 0.05) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
 
 
-def visible_in_view(
-    geom: SceneGeometry,
-    instance_index: int,
-    x: float,
-    y: float,
-    yaw_deg: float,
-    horizon_deg: float,
-    width: int,
-    height: int,
-    vfov_deg: float,
-    max_points: int = 256,
-) -> int:
-    """Number of (a fixed subset of) the instance's surface samples seen inside the camera frame."""
-    p = geom.target_samples(instance_index)
-    if len(p) > max_points:
-        p = p[np.linspace(0, len(p) - 1, max_points).astype(int)]
-    eye = np.array([x, y, geom.camera_height])
-    inview = points_in_view(p, eye, yaw_deg, horizon_deg, width, height, vfov_deg)
-    if not inview.any():
-        return 0
-    q = p[inview]
-    inst, t = geom.first_hits(np.repeat(eye[None], len(q), axis=0), q)
-    return int(np.sum((inst == instance_index) & (t > 0.98)))
-
-
-_FIELD_CACHE: dict[tuple[str, int, float, float], np.ndarray] = {}
-
-
 def goal_field(
     geom: SceneGeometry, target_index: int, success_distance: float, margin: float = 0.0
 ) -> np.ndarray:
-    """Cached geodesic distance field to an instance's success region (``margin`` makes it stricter)."""
-    key = (geom.scene.scene_id, target_index, success_distance, margin)
-    if key not in _FIELD_CACHE:
-        if len(_FIELD_CACHE) > 64:
-            _FIELD_CACHE.clear()
-        _FIELD_CACHE[key] = geom.distance_field(
-            geom.goal_region(target_index, success_distance, margin)
-        )
-    return _FIELD_CACHE[key]
+    """Geodesic distance field to an instance's success region (``margin`` makes it stricter).
+
+    Cached on the geometry object itself, so a field can never outlive or cross the scene it belongs to.
+    """
+    key = (target_index, success_distance, margin)
+    if key not in geom.goal_fields:
+        region = geom.goal_region(target_index, success_distance, margin)
+        geom.goal_fields[key] = geom.distance_field(region)
+    return geom.goal_fields[key]
 
 
 def geometric_target_pixels(

@@ -23,6 +23,31 @@ from .scene_builder import build_scene_actors
 from .scene_spec import SceneSpec
 from .scenes import get_scene
 
+INFO_KEYS: tuple[str, ...] = (
+    "success",
+    "fail",
+    "stopped",
+    "action_success",
+    "distance_to_goal",
+    "horizontal_distance",
+    "target_visible",
+    "target_pixels",
+    "target_in_view",
+    "agent_pose",
+)
+"""Per-step ``info`` keys every navigation task reports (the runner relies on them)."""
+
+
+def start_pose(episode: dict, preset: Preset) -> AgentPose:
+    """The episode's start on the floor; the horizon is the preset's (SPEC §3 presets differ in it)."""
+    pos = episode["initial_position"]
+    return AgentPose(
+        float(pos["x"]),
+        float(pos["y"]),
+        float(episode["initial_orientation"]) % 360.0,
+        preset.initial_horizon,
+    )
+
 
 class _EpisodeState:
     """Per parallel-env bookkeeping: pose, goal fields, the stop flag."""
@@ -32,13 +57,7 @@ class _EpisodeState:
         self.scene = scene
         self.geom = geom
         self.target_index = scene.instance_index(episode["target_instance_id"])
-        pos = episode["initial_position"]
-        self.pose = AgentPose(
-            float(pos["x"]),
-            float(pos["y"]),
-            float(episode["initial_orientation"]) % 360.0,
-            preset.initial_horizon,
-        )
+        self.pose = start_pose(episode, preset)
         self.stopped = False
         self.action_success = True
         self.goal_field = goal_field(geom, self.target_index, preset.success_distance)
@@ -329,21 +348,7 @@ class VistaObjectNavEnv(BaseEnv):
     def evaluate(self) -> dict[str, Any]:
         self._frame = self._render_frame()
         n = self.num_envs
-        out = {
-            k: []
-            for k in (
-                "success",
-                "fail",
-                "stopped",
-                "action_success",
-                "distance_to_goal",
-                "horizontal_distance",
-                "target_visible",
-                "target_pixels",
-                "target_in_view",
-                "agent_pose",
-            )
-        }
+        out = {k: [] for k in INFO_KEYS}
         for i, s in enumerate(self._states):
             pixels = int((self._frame["segmentation"][i] == s.target_index + 1).sum().item())
             in_view = pixels >= self.min_target_pixels

@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -40,12 +39,18 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import skfmm
 from scipy import ndimage
 
 from . import routes, splits
 from .actions import MOVE_AHEAD, STOP, AgentPose, next_pose
-from .episodes import EpisodeError, data_root, load_split, validate_episode, write_split
+from .episodes import (
+    EpisodeError,
+    data_root,
+    load_split,
+    validate_episode,
+    write_manifest,
+    write_split,
+)
 from .geometry import GRID_RES, SceneGeometry, resample_polyline, scene_geometry
 from .oracle import FollowerGoal, ShortestPathFollower
 from .presets import get_preset
@@ -125,18 +130,7 @@ def corridor_field(geom: SceneGeometry, reference_path, region: np.ndarray) -> n
     mask[rc[ok, 0], rc[ok, 1]] = True
     off = ndimage.distance_transform_edt(~mask) * GRID_RES if mask.any() else np.zeros(mask.shape)
     speed = np.clip(1.0 - (off - CORRIDOR_WIDTH) / CORRIDOR_FALLOFF, CORRIDOR_MIN_SPEED, 1.0)
-    out = np.full(geom.frame.shape, np.inf)
-    region = region & geom.navigable
-    if not region.any():
-        return out
-    labels, _ = ndimage.label(geom.navigable, structure=np.ones((3, 3)))
-    comps = np.unique(labels[region])
-    reach = np.isin(labels, comps[comps > 0])
-    phi = np.ma.MaskedArray(np.where(region, -1.0, 1.0), mask=~reach)
-    t = skfmm.travel_time(phi, speed, dx=GRID_RES)
-    tt = np.where(region, 0.0, np.maximum(np.ma.filled(t, np.inf).astype(float), 0.0))
-    out[reach] = tt[reach]
-    return out
+    return geom.distance_field(region, speed=speed)
 
 
 def oracle_action(
@@ -359,10 +353,7 @@ def generate_all(split_names: list[str], root: Path | None = None, workers: int 
             f"[datasets] r2r {split}: {len(eps)} episodes, rejected {rej}, sha256 {sha[:12]}",
             file=sys.stderr,
         )
-    task_dir.mkdir(parents=True, exist_ok=True)
-    tmp = manifest_path.with_suffix(f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, manifest_path)
+    write_manifest(manifest_path, manifest)
     return manifest
 
 

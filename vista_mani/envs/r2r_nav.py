@@ -10,9 +10,9 @@ import torch
 from mani_skill.utils.registration import register_env
 
 from . import r2r_dataset
-from .actions import STOP, AgentPose
+from .actions import STOP
 from .geometry import SceneGeometry
-from .object_nav import VistaObjectNavEnv
+from .object_nav import INFO_KEYS, VistaObjectNavEnv, start_pose
 from .presets import Preset
 from .scene_spec import SceneSpec
 
@@ -26,13 +26,7 @@ class _R2RState:
         self.episode = episode
         self.scene = scene
         self.geom = geom
-        pos = episode["initial_position"]
-        self.pose = AgentPose(
-            float(pos["x"]),
-            float(pos["y"]),
-            float(episode["initial_orientation"]) % 360.0,
-            preset.initial_horizon,
-        )
+        self.pose = start_pose(episode, preset)
         self.stopped = False
         self.action_success = True
         self.goal = r2r_dataset.goal_geometry(geom, episode)
@@ -91,21 +85,7 @@ class VistaR2REnv(VistaObjectNavEnv):
 
     def evaluate(self) -> dict[str, Any]:
         self._frame = self._render_frame()
-        out: dict[str, list] = {
-            k: []
-            for k in (
-                "success",
-                "fail",
-                "stopped",
-                "action_success",
-                "distance_to_goal",
-                "horizontal_distance",
-                "target_visible",
-                "target_pixels",
-                "target_in_view",
-                "agent_pose",
-            )
-        }
+        out: dict[str, list] = {k: [] for k in INFO_KEYS}
         for s in self._states:
             d = s.distance_to_goal()
             success = s.stopped and d < r2r_dataset.SUCCESS_DISTANCE

@@ -34,11 +34,9 @@ import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-import skfmm
-from scipy import ndimage
 
 from . import splits
-from .geometry import GRID_RES, SceneGeometry, scene_geometry
+from .geometry import SceneGeometry, scene_geometry
 from .scene_gen import generate_scene
 from .scene_spec import SceneSpec
 
@@ -144,29 +142,14 @@ def disc_mask(geom: SceneGeometry, x: float, y: float, radius: float = GOAL_RADI
     return mask
 
 
-def travel_time_field(geom: SceneGeometry, goal: np.ndarray, reach: np.ndarray) -> np.ndarray:
+def travel_time_field(geom: SceneGeometry, goal: np.ndarray) -> np.ndarray:
     """Travel time to ``goal`` with speed rising from 0.25 at the navigable edge to 1 at comfort clearance.
 
     Its steepest descent keeps off walls where the free space allows, so chords between path points stay
-    navigable. ``reach`` is the navigable component containing the goal.
+    navigable.
     """
     extra = np.clip((geom.clearance - geom.agent_radius) / COMFORT_CLEARANCE, 0.0, 1.0)
-    speed = 0.25 + 0.75 * extra
-    phi = np.ma.MaskedArray(np.where(goal, -1.0, 1.0), mask=~reach)
-    t = skfmm.travel_time(phi, speed, dx=GRID_RES)
-    out = np.full(geom.frame.shape, np.inf)
-    tt = np.ma.filled(t, np.inf).astype(float)
-    tt = np.where(goal, 0.0, np.maximum(tt, 0.0))
-    out[reach] = tt[reach]
-    return out
-
-
-def _components(geom: SceneGeometry) -> np.ndarray:
-    lab = getattr(geom, "_r2r_labels", None)
-    if lab is None:
-        lab, _ = ndimage.label(geom.navigable, structure=np.ones((3, 3)))
-        geom._r2r_labels = lab  # cache on the (cached) geometry object
-    return lab
+    return geom.distance_field(goal, speed=0.25 + 0.75 * extra)
 
 
 def room_sequence(scene: SceneSpec, pts: np.ndarray) -> list[str]:
@@ -308,11 +291,10 @@ def _route_from(
     gy: float,
     length: float,
     disc: np.ndarray,
-    reach: np.ndarray,
     gl: tuple[str | None, float],
 ) -> tuple[Route | None, str]:
     scene = geom.scene
-    tt = travel_time_field(geom, disc, reach)
+    tt = travel_time_field(geom, disc)
     if not np.isfinite(geom.lookup(tt, sx, sy)):
         return None, "unreachable"
     fine = geom.shortest_path(tt, sx, sy, spacing=FINE_SPACING)
@@ -369,7 +351,6 @@ def sample_routes(
         [[r.id for r in scene.rooms].index(scene.room_of(float(x), float(y)).id) for x, y in lat],
         dtype=int,
     )
-    labels = _components(geom)
     routes: list[Route] = []
     used_goals: set = set()
     used_keys = set(exclude)
@@ -407,9 +388,7 @@ def sample_routes(
         if ((round(sx, 4), round(sy, 4)), (round(gx, 4), round(gy, 4))) in used_keys:
             reject("excluded_pair")
             continue
-        comps = np.unique(labels[disc])
-        reach = np.isin(labels, comps[comps > 0])
-        route, why = _route_from(geom, sx, sy, yaw, gx, gy, float(d[si]), disc, reach, gl)
+        route, why = _route_from(geom, sx, sy, yaw, gx, gy, float(d[si]), disc, gl)
         if route is None:
             reject(why)
             continue

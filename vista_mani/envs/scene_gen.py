@@ -959,14 +959,14 @@ def check_targets_findable(spec: SceneSpec) -> None:
     shelf could sit where no agent can ever succeed, and the data set would silently lose episodes.
     """
     import numpy as np
-    from scipy import ndimage
 
-    from .geometry import SceneGeometry, geometric_target_pixels, min_target_pixels
+    from .geometry import geometric_target_pixels, min_target_pixels, scene_geometry
     from .oracle import ORACLE_MARGIN, view_towards
 
-    geom = SceneGeometry(spec)
-    labels, n = ndimage.label(geom.navigable, structure=np.ones((3, 3)))
-    if n == 0:
+    # built through the cache, so the environment and the data set generator reuse this geometry
+    geom = scene_geometry(spec.to_json())
+    labels = geom.components
+    if labels.max() == 0:
         raise SceneGenerationError(f"{spec.scene_id}: no navigable area")
     main = labels == (np.argmax(np.bincount(labels.ravel())[1:]) + 1)
     for inst in spec.targets():
