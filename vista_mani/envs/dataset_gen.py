@@ -87,16 +87,72 @@ def _follower_check(
     return False
 
 
-def scene_episodes(scene_id: str, split: str) -> tuple[list[dict], dict[str, int]]:
-    """All episodes of one scene (before global ordering) and the rejection counts."""
+def sample_starts(
+    geom, follower, preset, lattice, t_idx: int, n: int, seed_key: str, rejected: dict[str, int]
+) -> list[dict]:
+    """Up to ``n`` checked starts for target ``t_idx``: lattice points drawn in an order seeded by
+    ``seed_key``, each rejected (and counted in ``rejected``) unless the follower wins from it.
+
+    Returns the RoboTHOR start fields (``initial_*``, ``shortest_path``, ``shortest_path_length``).
+    """
+    field = goal_field(geom, t_idx, preset.success_distance)
+    seed = int(hashlib.sha256(f"{seed_key}/{GENERATOR_VERSION}".encode()).hexdigest()[:8], 16)
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(lattice))
+    out: list[dict] = []
+    for j in order:
+        if len(out) == n:
+            break
+        x, y = (float(v) for v in lattice[j])
+        yaw = float(30 * int(rng.integers(12)))
+        d = geom.lookup(field, x, y)
+        if not math.isfinite(d):
+            rejected["unreachable"] += 1
+            continue
+        if d < MIN_PATH_LENGTH:
+            rejected["degenerate"] += 1
+            continue
+        start = AgentPose(x, y, yaw, preset.initial_horizon)
+        goal = follower_goal(geom, t_idx, preset.success_distance, x, y)
+        if not _follower_check(geom, follower, goal, t_idx, start, preset, preset.max_steps):
+            rejected["follower_failed"] += 1
+            continue
+        path = geom.shortest_path(field, x, y)
+        out.append(
+            {
+                "initial_position": {"x": round(x, 4), "y": round(y, 4), "z": 0.0},
+                "initial_orientation": int(yaw),
+                "initial_horizon": 0,
+                "shortest_path": [
+                    {"x": round(float(p[0]), 3), "y": round(float(p[1]), 3), "z": 0.0} for p in path
+                ],
+                "shortest_path_length": round(float(d), 4),
+            }
+        )
+    if len(out) < n:
+        rejected["too_few_starts"] += n - len(out)
+    return out
+
+
+def new_rejections() -> dict[str, int]:
+    return {"unreachable": 0, "degenerate": 0, "follower_failed": 0, "too_few_starts": 0}
+
+
+def checking_tools(scene):
+    """(preset, geometry, follower, start lattice) with which data set episodes are checked."""
     preset = get_preset(CHECK_PRESET)
-    scene = generate_scene(scene_id)
     geom = SceneGeometry(scene, preset.agent_radius, preset.camera_height)
     follower = ShortestPathFollower(
         geom, step_size=preset.step_size, rotate_deg=preset.rotate_deg, look_deg=preset.look_deg
     )
-    lattice = geom.lattice_points()
-    rejected = {"unreachable": 0, "degenerate": 0, "follower_failed": 0, "too_few_starts": 0}
+    return preset, geom, follower, geom.lattice_points()
+
+
+def scene_episodes(scene_id: str, split: str) -> tuple[list[dict], dict[str, int]]:
+    """All episodes of one scene (before global ordering) and the rejection counts."""
+    scene = generate_scene(scene_id)
+    preset, geom, follower, lattice = checking_tools(scene)
+    rejected = new_rejections()
     out = []
     for c_idx, cat in enumerate(TARGET_CATEGORIES):
         targets = scene.targets(cat)
@@ -105,31 +161,11 @@ def scene_episodes(scene_id: str, split: str) -> tuple[list[dict], dict[str, int
             continue
         tgt = targets[0]
         t_idx = scene.instance_index(tgt.id)
-        field = goal_field(geom, t_idx, preset.success_distance)
-        seed = int(
-            hashlib.sha256(f"{scene_id}/{cat}/{GENERATOR_VERSION}".encode()).hexdigest()[:8], 16
-        )
-        rng = np.random.default_rng(seed)
-        order = rng.permutation(len(lattice))
-        made = 0
-        for j in order:
-            if made == EPISODES_PER_CATEGORY:
-                break
-            x, y = (float(v) for v in lattice[j])
-            yaw = float(30 * int(rng.integers(12)))
-            d = geom.lookup(field, x, y)
-            if not math.isfinite(d):
-                rejected["unreachable"] += 1
-                continue
-            if d < MIN_PATH_LENGTH:
-                rejected["degenerate"] += 1
-                continue
-            start = AgentPose(x, y, yaw, preset.initial_horizon)
-            goal = follower_goal(geom, t_idx, preset.success_distance, x, y)
-            if not _follower_check(geom, follower, goal, t_idx, start, preset, preset.max_steps):
-                rejected["follower_failed"] += 1
-                continue
-            path = geom.shortest_path(field, x, y)
+        starts = sample_starts(
+            geom, follower, preset, lattice, t_idx, EPISODES_PER_CATEGORY, f"{scene_id}/{cat}",
+            rejected,
+        )  # fmt: skip
+        for made, st in enumerate(starts):
             out.append(
                 {
                     "id": f"{scene_id}_{cat}_{made:02d}",
@@ -139,20 +175,10 @@ def scene_episodes(scene_id: str, split: str) -> tuple[list[dict], dict[str, int
                     "object_type": cat,
                     "target_instance_id": tgt.id,
                     "target_position": [round(float(v), 4) for v in tgt.position],
-                    "initial_position": {"x": round(x, 4), "y": round(y, 4), "z": 0.0},
-                    "initial_orientation": int(yaw),
-                    "initial_horizon": 0,
-                    "shortest_path": [
-                        {"x": round(float(p[0]), 3), "y": round(float(p[1]), 3), "z": 0.0}
-                        for p in path
-                    ],
-                    "shortest_path_length": round(float(d), 4),
+                    **st,
                     "_order": (made, c_idx),
                 }
             )
-            made += 1
-        if made < EPISODES_PER_CATEGORY:
-            rejected["too_few_starts"] += EPISODES_PER_CATEGORY - made
     return out, rejected
 
 

@@ -510,11 +510,20 @@ def normalize_parts(parts) -> tuple[Part, ...]:
     return tuple(out)
 
 
-def build_target(category: str, rng: np.random.Generator, size: str | None = None):
-    """Sample one target model: ``(parts, attributes)`` with attributes color/size/material."""
+def build_target(
+    category: str, rng: np.random.Generator, size: str | None = None, color: str | None = None
+):
+    """Sample one target model: ``(parts, attributes)`` with attributes color/size/material.
+
+    ``size`` / ``color`` fix those attributes (distractors of a given appearance); the generator is
+    advanced the same way either way, so fixing them does not shift later draws.
+    """
     palette = COLOR_PALETTES[category]
     names = sorted(palette)
-    color = names[int(rng.integers(len(names)))]
+    drawn = names[int(rng.integers(len(names)))]
+    if color is not None and color not in palette:
+        raise ValueError(f"color: {color!r} is not one of {category}'s colours {names}")
+    color = color or drawn
     if size is None:
         size = ("small", "medium", "large")[int(rng.integers(3))]
     mats = MATERIAL_CHOICES[category]

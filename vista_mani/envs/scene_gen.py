@@ -17,7 +17,9 @@ scene. Coordinates: z up, floor z = 0, metres, yaw radians (see :mod:`.scene_spe
 
 from __future__ import annotations
 
+import hashlib
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -711,6 +713,9 @@ class _Ctx:
     surfaces: dict[str, list[fur.Surface]]
 
 
+ExtrasFn = Callable[["_Ctx", list[Instance]], list[Instance]]
+
+
 def _obj_bounds(parts):
     return instance_local_bounds(Instance("tmp", "target", "tmp", (0, 0, 0), 0.0, tuple(parts)))
 
@@ -766,7 +771,6 @@ def _try_floor(ctx: _Ctx, cat, parts, attrs, room: Room) -> Instance | None:
     lo, hi = _obj_bounds(parts)
     hx, hy = (hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2
     x0, y0, x1, y1 = room.bounds
-    nav = ctx.navs[room.id]
     g = FLOOR_TARGET_GAP
     rng = ctx.rng
     for _ in range(40):
@@ -795,35 +799,47 @@ def _try_floor(ctx: _Ctx, cat, parts, attrs, room: Room) -> Instance | None:
         else:
             cx = float(rng.uniform(x0 + g + ex, x1 - g - ex))
             cy = float(rng.uniform(y0 + g + ey, y1 - g - ey))
-        rect = Rect(cx, cy, hx, hy, yaw)
-        if not rect_inside(rect, room.bounds, g):
-            continue
-        if any(rects_overlap(rect, z) for z in ctx.zones[room.id]):
-            continue
-        if any(p.inst.room == room.id and rects_overlap(rect, p.rect, g) for p in ctx.furniture):
-            continue
-        if any(rects_overlap(rect, o, g) for o in ctx.floor_rects.get(room.id, [])):
-            continue
-        mask = nav.rect_mask(rect.grow(0.02))
-        if not nav.ok(extra=mask, access=[(cx, cy, 0.9)]):
-            continue
-        nav.obst |= mask
-        ctx.floor_rects.setdefault(room.id, []).append(rect)
-        # the frame origin so that the footprint centre lands at (cx, cy)
-        mx, my = (lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2
-        cc, ss = math.cos(yaw), math.sin(yaw)
-        px, py = cx - (cc * mx - ss * my), cy - (ss * mx + cc * my)
-        return Instance(
-            f"{cat}_00",
-            "target",
-            cat,
-            _r((px, py, 0.0)),
-            round(yaw, 9),
-            tuple(parts),
-            room=room.id,
-            attributes=attrs,
-        )
+        inst = floor_instance_at(ctx, cat, parts, attrs, room, cx, cy, yaw)
+        if inst is not None:
+            return inst
     return None
+
+
+def floor_instance_at(ctx: _Ctx, cat, parts, attrs, room: Room, cx, cy, yaw) -> Instance | None:
+    """The target standing on the floor with its footprint centred at (cx, cy), or None when that spot
+    breaks a rule (room margin, doorways, furniture, other floor objects, navigability); reserves it."""
+    lo, hi = _obj_bounds(parts)
+    hx, hy = (hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2
+    g = FLOOR_TARGET_GAP
+    nav = ctx.navs[room.id]
+    rect = Rect(cx, cy, hx, hy, yaw)
+    if not rect_inside(rect, room.bounds, g):
+        return None
+    if any(rects_overlap(rect, z) for z in ctx.zones[room.id]):
+        return None
+    if any(p.inst.room == room.id and rects_overlap(rect, p.rect, g) for p in ctx.furniture):
+        return None
+    if any(rects_overlap(rect, o, g) for o in ctx.floor_rects.get(room.id, [])):
+        return None
+    mask = nav.rect_mask(rect.grow(0.02))
+    if not nav.ok(extra=mask, access=[(cx, cy, 0.9)]):
+        return None
+    nav.obst |= mask
+    ctx.floor_rects.setdefault(room.id, []).append(rect)
+    # the frame origin so that the footprint centre lands at (cx, cy)
+    mx, my = (lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2
+    cc, ss = math.cos(yaw), math.sin(yaw)
+    px, py = cx - (cc * mx - ss * my), cy - (ss * mx + cc * my)
+    return Instance(
+        f"{cat}_00",
+        "target",
+        cat,
+        _r((px, py, 0.0)),
+        round(yaw, 9),
+        tuple(parts),
+        room=room.id,
+        attributes=attrs,
+    )
 
 
 def _weighted_order(rng, items, weights):
@@ -836,7 +852,18 @@ def _weighted_order(rng, items, weights):
     return [items[i] for i in np.argsort(-keys)]
 
 
-def _place_target(ctx: _Ctx, cat: str) -> Instance | None:
+def _place_target(
+    ctx: _Ctx, cat: str, build=None, priors=None, avoid: frozenset[str] = frozenset()
+) -> Instance | None:
+    """Place one object of ``cat`` by its priors, with fallbacks and smaller sizes if nothing fits.
+
+    ``build(size)`` makes the model (default: :func:`build_target`), ``priors`` replaces
+    :data:`PLACEMENT_PRIORS` (uncommon objects), ``avoid`` names support ids and room ids (for floor
+    spots) that must not be used (a distractor goes somewhere else than its original).
+    """
+    build = build or (lambda size: build_target(cat, ctx.rng, size=size))
+    priors = priors or PLACEMENT_PRIORS[cat]
+    floor_only = all(s == "floor" for _, s, _ in priors)
     rooms_by_type: dict[str, list[Room]] = {}
     for r in ctx.rooms:
         rooms_by_type.setdefault(r.type, []).append(r)
@@ -844,11 +871,11 @@ def _place_target(ctx: _Ctx, cat: str) -> Instance | None:
     surfaces = ctx.surfaces
     first_size = None
     for size_try in range(3):
-        parts, attrs = build_target(cat, ctx.rng, size=first_size)
+        parts, attrs = build(first_size)
         if size_try == 0:
             first_size = attrs["size"]
         cands, weights = [], []
-        for room_type, support, w in PLACEMENT_PRIORS[cat]:
+        for room_type, support, w in priors:
             for room in rooms_by_type.get(room_type, []):
                 if support == "floor":
                     cands.append(("floor", room))
@@ -862,12 +889,14 @@ def _place_target(ctx: _Ctx, cat: str) -> Instance | None:
                             weights.append(w * (1.0 if k == 0 else 0.4) / len(srfs))
         order = _weighted_order(ctx.rng, cands, weights)
         # fallbacks: any support surface (surface categories) or any floor (floor categories)
-        if cat in FLOOR_CATEGORIES:
+        if floor_only:
             fallback = [("floor", r) for r in ctx.rooms]
         else:
             fallback = [("surface", s) for p in ctx.furniture for s in surfaces[p.inst.id]]
         order += _weighted_order(ctx.rng, fallback, [1.0] * len(fallback))
         for kind, obj in order:
+            if (obj.id if kind == "floor" else obj.support_id) in avoid:
+                continue
             if kind == "floor":
                 inst = _try_floor(ctx, cat, parts, attrs, obj)
             else:
@@ -879,9 +908,11 @@ def _place_target(ctx: _Ctx, cat: str) -> Instance | None:
         # nothing fitted: try a smaller model
         smaller = [s for s in SIZE_SCALES if SIZE_SCALES[s] < SIZE_SCALES[first_size]]
         first_size = smaller[-1] if smaller else "small"
-    if cat not in FLOOR_CATEGORIES:  # last resort: on the floor somewhere
-        parts, attrs = build_target(cat, ctx.rng, size="small")
+    if not floor_only:  # last resort: on the floor somewhere
+        parts, attrs = build("small")
         for r in ctx.rooms:
+            if r.id in avoid:
+                continue
             inst = _try_floor(ctx, cat, parts, attrs, r)
             if inst is not None:
                 return inst
@@ -889,7 +920,12 @@ def _place_target(ctx: _Ctx, cat: str) -> Instance | None:
 
 
 # ----------------------------------------------------------------------------- main entry
-def _generate(scene_id: str, split: str, seed: int, attempt: int) -> SceneSpec:
+def _generate(
+    scene_id: str, split: str, seed: int, attempt: int, extras: ExtrasFn | None = None
+) -> SceneSpec:
+    """One layout try. ``extras(ctx, targets)`` (language-task variants, :mod:`.lang_scenes`) may add,
+    move or replace target instances after the 12 base targets are placed; it runs on the same placement
+    context, so what it adds obeys the same navigability and overlap rules."""
     rng = np.random.default_rng([seed, attempt])
     styles = split_styles(split)
     style = get_style(styles[int(rng.integers(len(styles)))])
@@ -938,6 +974,8 @@ def _generate(scene_id: str, split: str, seed: int, attempt: int) -> SceneSpec:
         if inst is None:
             raise SceneGenerationError(f"{scene_id}: could not place {cat}")
         targets.append(inst)
+    if extras is not None:
+        targets = extras(ctx, targets)
     instances += [p.inst for p in placed] + targets
     instances.sort(key=lambda i: (_KIND_ORDER[i.kind], i.id))
     return SceneSpec(
@@ -993,16 +1031,52 @@ def check_targets_findable(spec: SceneSpec) -> None:
 
 
 @lru_cache(maxsize=256)
-def generate_scene(scene_id: str) -> SceneSpec:
-    """The apartment of ``scene_id`` (e.g. ``"val_003"``); identical on every call and machine."""
+def base_attempt(scene_id: str) -> int:
+    """The layout sub-seed that produced ``scene_id`` (variants rebuild the same layout from it)."""
     split, _ = parse_scene_id(scene_id)
     seed = scene_seed(scene_id)
     last: Exception | None = None
     for attempt in range(MAX_ATTEMPTS):
         try:
-            spec = _generate(scene_id, split, seed, attempt)
+            check_targets_findable(_generate(scene_id, split, seed, attempt))
+            return attempt
+        except SceneGenerationError as e:
+            last = e
+    raise SceneGenerationError(f"{scene_id}: no valid scene after {MAX_ATTEMPTS} attempts ({last})")
+
+
+@lru_cache(maxsize=256)
+def generate_scene(scene_id: str) -> SceneSpec:
+    """The apartment of ``scene_id`` (e.g. ``"val_003"``); identical on every call and machine."""
+    split, _ = parse_scene_id(scene_id)
+    return _generate(scene_id, split, scene_seed(scene_id), base_attempt(scene_id))
+
+
+def generate_variant(scene_id: str, variant_id: str, extras: ExtrasFn) -> SceneSpec:
+    """The layout of ``scene_id`` with ``extras`` applied, under the id ``variant_id``.
+
+    Rooms, furniture and the base targets are exactly those of :func:`generate_scene` (same sub-seed);
+    ``extras`` gets the placement context with its own generator (seeded by the variant id and a retry
+    index) and is retried until the variant passes :func:`check_targets_findable`.
+    """
+    split, _ = parse_scene_id(scene_id)
+    seed = scene_seed(scene_id)
+    attempt = base_attempt(scene_id)
+    tag = int(hashlib.sha256(variant_id.encode()).hexdigest()[:8], 16)
+    last: Exception | None = None
+    for retry in range(MAX_ATTEMPTS):
+        vrng = np.random.default_rng([seed, attempt, tag, retry])
+
+        def run(ctx, targets, _vrng=vrng):
+            ctx.rng = _vrng
+            return extras(ctx, targets)
+
+        try:
+            spec = _generate(variant_id, split, seed, attempt, extras=run)
             check_targets_findable(spec)
             return spec
         except SceneGenerationError as e:
             last = e
-    raise SceneGenerationError(f"{scene_id}: no valid scene after {MAX_ATTEMPTS} attempts ({last})")
+    raise SceneGenerationError(
+        f"{variant_id}: no valid variant after {MAX_ATTEMPTS} tries ({last})"
+    )

@@ -14,6 +14,11 @@ def register_scene(spec: SceneSpec) -> None:
 
 
 def get_scene(scene_id: str) -> SceneSpec:
+    """A registered custom scene, a language-task variant (``"val_003~hidden"``) or a procedural scene."""
     if scene_id in _CUSTOM:
         return _CUSTOM[scene_id]
+    if "~" in scene_id:
+        from .lang_scenes import variant_scene
+
+        return variant_scene(scene_id)
     return generate_scene(scene_id)
