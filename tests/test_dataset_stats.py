@@ -52,6 +52,12 @@ def test_stats_on_mini_splits(tmp_path, capsys):
         assert w >= 300 and h >= 200
     assert r2r.episodes[0]["instructions"][0] in md
     assert not (tmp_path / "r2r_example_03.png").exists()
+    lang = load_split("mini", task="langobjectnav")
+    descs = [t for e in lang.episodes for t in e["descriptions"]]
+    words = [len(DS.tokenize(t)) for t in descs]
+    assert f"| mini | {len(descs)} | {sum(words) / len(words):.1f} |" in md
+    assert f"| {DS.vocabulary_size(descs)} |" in md
+    assert "](langobjectnav_description_length.png)" in md
 
 
 def test_unknown_split_is_a_usage_error(tmp_path, capsys):

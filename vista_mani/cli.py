@@ -4,9 +4,10 @@
         --out runs/oracle-val [--preset cow] [--seed 0] [--resume] [--video] [--agent-opt k=v ...]
     vista-mani report runs/oracle-val runs/random-val --out docs/report.md
     vista-mani agents list
-    vista-mani datasets generate [--task objectnav|r2r] [--splits val mini] [--root DIR] [--workers N]
-    vista-mani datasets verify [--task objectnav|r2r] [--splits val] [--root DIR]
-    vista-mani datasets stats [--task objectnav|r2r|all] [--out docs/datasets]
+    vista-mani datasets generate [--task objectnav|langobjectnav|r2r] [--splits val mini] [--root DIR] [--workers N]
+    vista-mani datasets verify [--task objectnav|langobjectnav|r2r] [--splits val] [--root DIR]
+    vista-mani datasets stats [--task objectnav|langobjectnav|r2r|all] [--out docs/datasets]
+    vista-mani data cooccurrence | data localizer [...] ; vista-mani train localizer [...]
 
 Exit status: 0 on success, 1 when a run or check fails, 2 for bad input (the message names the
 option, file or field and the value; nothing is half written).
@@ -176,7 +177,33 @@ def cmd_datasets_stats(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- parser
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: ``vista-mani data NAME`` / ``vista-mani train NAME``: (module, add-arguments function, run function,
+#: help). Modules are imported only when their subcommand is used, so the CLI stays fast.
+DATA_COMMANDS: dict[str, tuple[str, str, str, str]] = {
+    "cooccurrence": ("vista_mani.eval.cooccurrence", "add_arguments", "cli",
+                     "object-furniture co-occurrence statistics of the train scenes (commonsense scorer)"),
+    "localizer": ("vista_mani.agents.localizers.learned_data", "add_data_arguments", "data_cli",
+                  "render frames + masks from train/val scenes for the learned localizer"),
+}  # fmt: skip
+TRAIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
+    "localizer": ("vista_mani.agents.localizers.learned_train", "add_train_arguments", "train_cli",
+                  "train the learned text-conditioned localizer and write its shipped weights"),
+}  # fmt: skip
+
+
+def _lazy_group(sub, name: str, help_: str, table: dict, argv: Sequence[str], fmt) -> None:
+    g = sub.add_parser(name, help=help_, description=help_, formatter_class=fmt)
+    gsub = g.add_subparsers(dest=f"{name}_cmd", metavar="SUBCOMMAND", required=True)
+    chosen = argv[1] if len(argv) > 1 and argv[0] == name else None
+    for key, (mod, add, run, hlp) in table.items():
+        sp = gsub.add_parser(key, help=hlp, description=hlp, formatter_class=fmt)
+        if key == chosen:
+            m = importlib.import_module(mod)
+            getattr(m, add)(sp)
+            sp.set_defaults(func=getattr(m, run))
+
+
+def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     fmt = _HelpFormatter
     p = argparse.ArgumentParser(
         prog="vista-mani",
@@ -200,7 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--split",
         default="val",
-        help="episode split (objectnav: train, val, test, mini; VistaR2R-v1: train, val_seen, "
+        help="episode split (objectnav: train, val, test, mini; VistaLangObjectNav-v1: uncommon, "
+        "appearance, spatial, appearance_distractors, spatial_distractors, hidden, hidden_control, "
+        "train_<split>, mini; VistaR2R-v1: train, val_seen, "
         "val_unseen, test, mini)",
     )
     e.add_argument(
@@ -298,7 +327,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Generate RoboTHOR-format episode data sets and their manifest.",
         formatter_class=fmt,
     )
-    dg.add_argument("--task", choices=("objectnav", "r2r"), default="objectnav", help="which task's data sets")  # fmt: skip
+    dg.add_argument("--task", choices=("objectnav", "langobjectnav", "r2r"), default="objectnav", help="which task's data sets")  # fmt: skip
     dg.add_argument("--splits", nargs="+", default=None, metavar="SPLIT", help="splits to generate (default: all)")  # fmt: skip
     dg.add_argument("--root", default=None, metavar="DIR", help="output root (default: the packaged data directory)")  # fmt: skip
     dg.add_argument("--workers", type=_positive_int, default=1, help="worker processes")
@@ -310,7 +339,7 @@ def build_parser() -> argparse.ArgumentParser:
         "manifest.",
         formatter_class=fmt,
     )
-    dv.add_argument("--task", choices=("objectnav", "r2r"), default="objectnav", help="which task's data sets")  # fmt: skip
+    dv.add_argument("--task", choices=("objectnav", "langobjectnav", "r2r"), default="objectnav", help="which task's data sets")  # fmt: skip
     dv.add_argument("--splits", nargs="+", default=None, metavar="SPLIT", help="splits to verify (default: all)")  # fmt: skip
     dv.add_argument("--root", default=None, metavar="DIR", help="data set root")
     dv.set_defaults(func=cmd_datasets_verify)
@@ -321,18 +350,20 @@ def build_parser() -> argparse.ArgumentParser:
         "instruction lengths, vocabulary) and write OUT/STATS.md, histograms and example maps (PNG).",
         formatter_class=fmt,
     )
-    ds.add_argument("--task", choices=("objectnav", "r2r", "all"), default="all", help="which task's data sets")  # fmt: skip
+    ds.add_argument("--task", choices=("objectnav", "langobjectnav", "r2r", "all"), default="all", help="which task's data sets")  # fmt: skip
     ds.add_argument("--out", default="docs/datasets", metavar="DIR", help="output directory")
     ds.add_argument("--splits", nargs="+", default=None, metavar="SPLIT", help="splits to describe (default: all)")  # fmt: skip
     ds.add_argument("--root", default=None, metavar="DIR", help="data set root")
     ds.add_argument("--examples", type=_nonneg_int, default=10, metavar="N", help="R2R example maps (first N of val_unseen)")  # fmt: skip
     ds.set_defaults(func=cmd_datasets_stats)
+    _lazy_group(sub, "data", "build training data and statistics", DATA_COMMANDS, argv, fmt)
+    _lazy_group(sub, "train", "train the embedded models", TRAIN_COMMANDS, argv, fmt)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     args.argv = ["vista-mani", *argv]
     try:

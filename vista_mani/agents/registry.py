@@ -58,6 +58,7 @@ def _qualname(obj: Any) -> str:
 
 def _load_builtins() -> None:
     import vista_mani.agents.baselines  # noqa: F401  (registers the baselines)
+    import vista_mani.agents.cow  # noqa: F401  (registers the frontier agent)
 
 
 def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
@@ -132,8 +133,16 @@ def resolve_policy(spec: str) -> Any:
     )
 
 
-def policy_is_privileged(factory: Any) -> bool:
-    """The factory's declared ``privileged`` attribute (``False`` if it declares none)."""
+def policy_is_privileged(factory: Any, options: Mapping[str, Any] | None = None) -> bool:
+    """Whether the policy built by ``factory`` with ``options`` sees privileged observations.
+
+    A factory whose answer depends on its options (the frontier agent with ``localizer=gt``) defines a
+    classmethod ``privileged_for(options) -> bool``; otherwise its ``privileged`` attribute counts
+    (``False`` if it declares none).
+    """
+    fn = getattr(factory, "privileged_for", None)
+    if callable(fn):
+        return bool(fn(dict(options or {})))
     return bool(getattr(factory, "privileged", False))
 
 

@@ -1,11 +1,13 @@
 """Navigation environments. Importing this package registers them with ManiSkill (and gymnasium):
 
 * ``VistaObjectNav-v1`` - RoboTHOR-style object-goal navigation (:mod:`.object_nav`).
+* ``VistaLangObjectNav-v1`` - Pasture-style described-object navigation (:mod:`.lang_nav`).
 * ``VistaR2R-v1`` - Room-to-Room-style route-instruction navigation (:mod:`.r2r_nav`).
 """
 
 from . import camera_agent as _camera_agent  # noqa: F401  (registers the agent)
+from .lang_nav import VistaLangObjectNavEnv
 from .object_nav import VistaObjectNavEnv
 from .r2r_nav import VistaR2REnv
 
-__all__ = ["VistaObjectNavEnv", "VistaR2REnv"]
+__all__ = ["VistaLangObjectNavEnv", "VistaObjectNavEnv", "VistaR2REnv"]

@@ -289,7 +289,14 @@ class _Shape:
     z1: float
 
 
+_SHAPES_CACHE: dict[int, tuple[SceneSpec, dict[str, _Shape]]] = {}
+
+
 def _shapes(scene: SceneSpec) -> dict[str, _Shape]:
+    """Shapes of a scene's non-structure instances, cached per scene object (scenes are immutable)."""
+    hit = _SHAPES_CACHE.get(id(scene))
+    if hit is not None and hit[0] is scene:
+        return hit[1]
     from .meshes import instance_local_bounds
     from .scene_gen import footprint
 
@@ -301,6 +308,9 @@ def _shapes(scene: SceneSpec) -> dict[str, _Shape]:
         out[inst.id] = _Shape(
             inst, footprint(inst), inst.position[2] + lo[2], inst.position[2] + hi[2]
         )
+    if len(_SHAPES_CACHE) > 64:
+        _SHAPES_CACHE.clear()
+    _SHAPES_CACHE[id(scene)] = (scene, out)
     return out
 
 

@@ -17,7 +17,8 @@ Choices: ``appearance`` always names the colour, the size with probability 1/2. 
 support ("on the desk" / "on the floor") and the nearest other object or furniture within
 :data:`~.descriptions.NEAR_M` ("next to the laptop"), or the room when nothing is near. With distractors,
 the generator takes the first of a seeded order of clause sets that is unique in the scene (a target for
-which none is unique is left out and counted as ``not_unique``). ``hidden`` says where the object hides
+which none is unique is left out and counted, in targets, as ``not_unique``; the scene's 24 episodes are
+then shared by its other targets). ``hidden`` says where the object hides
 ("the mug under the table"); ``hidden_control`` keeps those texts while the object stands in plain view
 at the same furniture, so the pair differs only in occlusion; its check reads ``under``/``inside`` as
 ``near``. Targets that could not be hidden (or given a plain-view twin) leave both hidden splits, and the
@@ -201,6 +202,8 @@ def _targets_for(kind: str, scene: SceneSpec, twin: SceneSpec | None) -> list[In
         other = {t.id for t in hidden_targets(twin)} if twin is not None else None
         ts = [t for t in hidden_targets(scene) if other is None or t.id in other]
         return sorted(ts, key=lambda t: t.id)
+    if kind.endswith("_distractors"):  # only categories that got their distractor
+        return [scene.targets(c)[0] for c in TARGET_CATEGORIES if len(scene.targets(c)) > 1]
     return [scene.targets(c)[0] for c in TARGET_CATEGORIES if scene.targets(c)]
 
 
@@ -225,26 +228,28 @@ def scene_episodes(base_id: str, split: str) -> tuple[list[dict], dict[str, int]
     targets = _targets_for(kind, scene, twin)
     if kind in ("hidden", "hidden_control"):
         rejected["not_hidden"] += len(TARGET_CATEGORIES) - len(targets)
-        counts = _per_target(len(targets))
-    else:
-        counts = [EPISODES_PER_TARGET] * len(targets)
-    out = []
-    for k, (t, n) in enumerate(zip(targets, counts, strict=True)):
+    if kind.endswith("_distractors"):
+        rejected["no_distractor"] = len(TARGET_CATEGORIES) - len(targets)
+    described = []
+    for t in targets:
         if kind == "uncommon":
-            pairs = uncommon_descriptions(t)
-        else:
-            # hidden_control reuses the hidden split's clauses and texts (same seed, hidden scene)
-            src = hidden_scene.instance(t.id) if kind == "hidden_control" else t
-            desc_rng = np.random.default_rng(
-                int(hashlib.sha256(f"{base_id}/{kind.removesuffix('_control')}/{t.id}".encode())
-                    .hexdigest()[:8], 16)
-            )  # fmt: skip
-            cl = target_clauses(kind.removesuffix("_control"), hidden_scene if twin else scene,
-                                src, desc_rng)  # fmt: skip
-            if cl is None:
-                rejected["not_unique"] += n
-                continue
-            pairs = [(text, cl) for text in three_texts(cl, desc_rng)]
+            described.append((t, uncommon_descriptions(t)))
+            continue
+        # hidden_control reuses the hidden split's clauses and texts (same seed, hidden scene)
+        family = kind.removesuffix("_control")
+        src = hidden_scene.instance(t.id) if kind == "hidden_control" else t
+        desc_rng = np.random.default_rng(
+            int(hashlib.sha256(f"{base_id}/{family}/{t.id}".encode()).hexdigest()[:8], 16)
+        )
+        cl = target_clauses(family, hidden_scene, src, desc_rng)
+        if cl is None:
+            rejected["not_unique"] += 1
+            continue
+        described.append((t, [(text, cl) for text in three_texts(cl, desc_rng)]))
+    # the scene's 24 episodes go to the targets that could be described (2 each when all 12 can)
+    counts = _per_target(len(described))
+    out = []
+    for k, ((t, pairs), n) in enumerate(zip(described, counts, strict=True)):
         relax = kind == "hidden_control"
         for text, cl in pairs:
             check_description(text, cl, scene, t.id, relax_hidden=relax)
@@ -329,8 +334,29 @@ def generate_split(split: str, workers: int = 1, progress: bool = True):
 def generate_all(split_names, root: Path | None = None, workers: int = 1) -> dict:
     root = root or data_root()
     task_dir = root / TASK
-    manifest_path = task_dir / "manifest.json"
-    manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {"splits": {}}
+    made: dict[str, list[dict]] = {}
+    for split in split_names:
+        if split == "mini":
+            continue
+        t0 = time.time()
+        eps, rej = generate_split(split, workers=workers)
+        made[split] = eps
+        _write(task_dir, split, eps, rej, time.time() - t0)
+    if "mini" in split_names:
+        mini = []
+        for s in LANG_SPLITS:
+            src = made.get(s) or load_split(s, TASK, root).episodes
+            mini += [dict(e, split="mini") for e in src[:MINI_PER_SPLIT]]
+        _write(task_dir, "mini", mini, {}, 0.0)
+    return json.loads((task_dir / "manifest.json").read_text())
+
+
+def _write(task_dir: Path, split: str, eps, rej, seconds: float) -> None:
+    """Write one split and its manifest entry; the manifest is re-read first, so generating other
+    splits in another process at the same time does not lose their entries."""
+    sha = write_split(task_dir / f"{split}.jsonl.gz", eps)
+    path = task_dir / "manifest.json"
+    manifest = json.loads(path.read_text()) if path.exists() else {"splits": {}}
     manifest.update(
         {
             "task": TASK,
@@ -339,26 +365,6 @@ def generate_all(split_names, root: Path | None = None, workers: int = 1) -> dic
             "descriptions_per_episode": N_DESCRIPTIONS,
         }
     )
-    made: dict[str, list[dict]] = {}
-    for split in split_names:
-        if split == "mini":
-            continue
-        t0 = time.time()
-        eps, rej = generate_split(split, workers=workers)
-        made[split] = eps
-        _write(task_dir, manifest, split, eps, rej, time.time() - t0)
-    if "mini" in split_names:
-        mini = []
-        for s in LANG_SPLITS:
-            src = made.get(s) or load_split(s, TASK, root).episodes
-            mini += [dict(e, split="mini") for e in src[:MINI_PER_SPLIT]]
-        _write(task_dir, manifest, "mini", mini, {}, 0.0)
-    write_manifest(manifest_path, manifest)
-    return manifest
-
-
-def _write(task_dir: Path, manifest: dict, split: str, eps, rej, seconds: float) -> None:
-    sha = write_split(task_dir / f"{split}.jsonl.gz", eps)
     manifest["splits"][split] = {
         "episodes": len(eps),
         "scenes": len({e["scene"] for e in eps}),
@@ -367,6 +373,8 @@ def _write(task_dir: Path, manifest: dict, split: str, eps, rej, seconds: float)
         "sha256": sha,
         "seconds": round(seconds, 1),
     }
+    manifest["splits"] = dict(sorted(manifest["splits"].items()))
+    write_manifest(path, manifest)
     print(f"[datasets] {TASK}/{split}: {len(eps)} episodes, rejected {rej}, sha256 {sha[:12]}",
           file=sys.stderr)  # fmt: skip
 

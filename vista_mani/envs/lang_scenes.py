@@ -10,10 +10,12 @@ Variants (:data:`VARIANTS`):
 * ``uncommon``: the 12 long-tail objects of :mod:`.uncommon` (``Teapot_00`` ...) are added;
 * ``appearance_distractors``: per category one more instance (``Apple_01``) with another colour;
 * ``spatial_distractors``: per category one more instance with the *same* appearance, on another type of
-  furniture (or, for floor objects, in another room) than the original;
+  furniture (or, for floor objects, in another room) than the original. A category whose distractor
+  fits nowhere has none (rare: a full studio); the distractor splits leave such targets out;
 * ``hidden``: each target is moved where it is partly hidden: on the floor under a table, desk or chair, or
   on an inner level of a shelf or TV stand; the move is recorded in ``attributes["placement"]``
-  (e.g. ``"under table_01"``). A target that fits nowhere hidden stays where it was (no placement key);
+  (e.g. ``"under table_01"``). A target that fits nowhere hidden, or whose hiding places cannot be seen
+  from the navigable area in any of the retries, stays where it was (no placement key);
 * ``hidden_control``: the same targets in plain view at the furniture they hide under or in, in the
   ``hidden`` variant of the scene: on its top when it has one below 1.2 m, else on the floor beside it
   (``attributes["placement"]``: ``"on table_01"`` / ``"beside chair_00"``), or on another top within
@@ -31,6 +33,7 @@ from . import furniture as fur
 from .objects import COLOR_PALETTES, SIZE_SCALES, build_target
 from .scene_gen import (
     Instance,
+    TargetNotFindable,
     _Ctx,
     _obj_bounds,
     _place_target,
@@ -100,27 +103,26 @@ def _uncommon(ctx: _Ctx, targets: list[Instance]) -> list[Instance]:
 
 # ----------------------------------------------------------------------------- distractors
 def _appearance_distractors(ctx: _Ctx, targets: list[Instance]) -> list[Instance]:
-    from .scene_gen import SceneGenerationError
-
     out = list(targets)
     for t in targets:
         colors = sorted(c for c in COLOR_PALETTES[t.category] if c != t.attributes["color"])
         color = colors[int(ctx.rng.integers(len(colors)))]
-        inst = _place_target(
-            ctx,
-            t.category,
-            build=lambda size, c=t.category, col=color: build_target(c, ctx.rng, size, col),
-            avoid=frozenset({t.support or t.room}),
-        )
-        if inst is None:
-            raise SceneGenerationError(f"could not place a distractor for {t.id}")
-        out.append(_renamed(inst, 1))
+        inst = None
+        for avoid in (frozenset({t.support or t.room}), frozenset({t.support} - {None})):
+            inst = _place_target(
+                ctx,
+                t.category,
+                build=lambda size, c=t.category, col=color: build_target(c, ctx.rng, size, col),
+                avoid=avoid,
+            )
+            if inst is not None:
+                break
+        if inst is not None:  # else the category has no distractor and leaves the split
+            out.append(_renamed(inst, 1))
     return out
 
 
 def _spatial_distractors(ctx: _Ctx, targets: list[Instance]) -> list[Instance]:
-    from .scene_gen import SceneGenerationError
-
     out = list(targets)
     for t in targets:
         if t.support is not None:
@@ -136,9 +138,8 @@ def _spatial_distractors(ctx: _Ctx, targets: list[Instance]) -> list[Instance]:
             )
             if inst is not None:
                 break
-        if inst is None:
-            raise SceneGenerationError(f"could not place a distractor for {t.id}")
-        out.append(_renamed(inst, 1))
+        if inst is not None:  # else the category has no distractor and leaves the split
+            out.append(_renamed(inst, 1))
     return out
 
 
@@ -217,8 +218,10 @@ def _hide(ctx: _Ctx, t: Instance) -> Instance | None:
     return None
 
 
-def _hidden(ctx: _Ctx, targets: list[Instance]) -> list[Instance]:
-    return [_hide(ctx, t) or t for t in targets]
+def _hidden(
+    ctx: _Ctx, targets: list[Instance], keep: frozenset[str] = frozenset()
+) -> list[Instance]:
+    return [t if t.id in keep else (_hide(ctx, t) or t) for t in targets]
 
 
 def _beside(ctx: _Ctx, t: Instance, furn: Instance) -> Instance | None:
@@ -312,7 +315,18 @@ def variant_scene(scene_id: str) -> SceneSpec:
             "spatial_distractors": _spatial_distractors,
             "hidden": _hidden,
         }[variant]
-    return generate_variant(base, scene_id, extras)
+    if variant != "hidden":
+        return generate_variant(base, scene_id, extras)
+    # a target none of whose hiding places can be seen from the navigable area stays in plain view
+    keep: frozenset[str] = frozenset()
+    for _ in range(13):
+        try:
+            return generate_variant(base, scene_id, lambda c, t, k=keep: _hidden(c, t, k))
+        except TargetNotFindable as e:
+            if e.target_id in keep:
+                raise
+            keep = keep | {e.target_id}
+    raise VariantError(f"{scene_id}: could not hide the targets")  # unreachable: 12 targets
 
 
 def hidden_targets(scene: SceneSpec) -> list[Instance]:

@@ -83,6 +83,14 @@ class SceneGenerationError(RuntimeError):
     """No valid scene could be generated for a scene id (should not happen for the shipped splits)."""
 
 
+class TargetNotFindable(SceneGenerationError):
+    """A target of a generated layout cannot be won from the navigable area (``target_id`` says which)."""
+
+    def __init__(self, message: str, target_id: str):
+        super().__init__(message)
+        self.target_id = target_id
+
+
 # ----------------------------------------------------------------------------- rectangles
 @dataclass(frozen=True)
 class Rect:
@@ -1012,8 +1020,8 @@ def check_targets_findable(spec: SceneSpec) -> None:
         region = geom.goal_region(ti, 1.0, ORACLE_MARGIN) & main
         cells = np.stack(np.nonzero(region), axis=1)
         if len(cells) < MIN_GOAL_CELLS:
-            raise SceneGenerationError(
-                f"{spec.scene_id}: target {inst.id} cannot be seen from the main area"
+            raise TargetNotFindable(
+                f"{spec.scene_id}: target {inst.id} cannot be seen from the main area", inst.id
             )
         samples = geom.target_samples(ti)
         center = 0.5 * (samples.min(axis=0) + samples.max(axis=0))
@@ -1025,8 +1033,8 @@ def check_targets_findable(spec: SceneSpec) -> None:
             px = geometric_target_pixels(geom, ti, x, y, yaw, horizon, 224, 224, 90.0, scale=0.5)
             good += px >= 2 * min_target_pixels(224, 224)
         if good < 2:
-            raise SceneGenerationError(
-                f"{spec.scene_id}: target {inst.id} shows too few pixels from nearby"
+            raise TargetNotFindable(
+                f"{spec.scene_id}: target {inst.id} shows too few pixels from nearby", inst.id
             )
 
 
@@ -1077,6 +1085,12 @@ def generate_variant(scene_id: str, variant_id: str, extras: ExtrasFn) -> SceneS
             return spec
         except SceneGenerationError as e:
             last = e
+    if isinstance(
+        last, TargetNotFindable
+    ):  # callers may repair this (e.g. leave the target unhidden)
+        raise TargetNotFindable(
+            f"{variant_id}: no valid variant after {MAX_ATTEMPTS} tries ({last})", last.target_id
+        ) from last
     raise SceneGenerationError(
         f"{variant_id}: no valid variant after {MAX_ATTEMPTS} tries ({last})"
     )

@@ -29,10 +29,14 @@ import numpy as np
 
 from vista_mani.envs.episodes import EpisodeSet, load_split
 
+_LANG = ("uncommon", "appearance", "spatial", "appearance_distractors", "spatial_distractors",
+         "hidden", "hidden_control")  # fmt: skip
 TASK_SPLITS: dict[str, tuple[str, ...]] = {
     "objectnav": ("train", "val", "test", "mini"),
+    "langobjectnav": _LANG + tuple(f"train_{s}" for s in _LANG) + ("mini",),
     "r2r": ("train", "val_seen", "val_unseen", "test", "mini"),
 }
+N_DESCRIPTION_EXAMPLES = 3  # per val split of langobjectnav
 EXAMPLE_SPLIT = "val_unseen"
 N_EXAMPLES = 10
 DPI = 90
@@ -94,10 +98,13 @@ def describe(values: Sequence[float]) -> dict[str, float]:
 
 
 def episode_instructions(ep: dict) -> list[str]:
-    ins = ep.get("instructions")
-    if ins:
-        return [str(s) for s in ins]
-    return [str(ep["instruction"])] if ep.get("instruction") else []
+    """All language of an episode: R2R's three instructions or the described-object descriptions."""
+    for many, one in (("instructions", "instruction"), ("descriptions", "description")):
+        if ep.get(many):
+            return [str(s) for s in ep[many]]
+        if ep.get(one):
+            return [str(ep[one])]
+    return []
 
 
 def split_stats(es: EpisodeSet) -> dict:
@@ -126,6 +133,14 @@ def split_stats(es: EpisodeSet) -> dict:
         out["room_types"] = Counter(r for e in eps for r in set(e.get("rooms") or []))
     else:
         out["categories"] = Counter(e["object_type"] for e in eps)
+    if es.task == "langobjectnav":
+        texts = [t for e in eps for t in episode_instructions(e)]
+        out["instructions"] = len(texts)
+        out["instruction_words"] = [len(tokenize(t)) for t in texts]
+        out["instruction_length"] = describe(out["instruction_words"])
+        out["vocabulary"] = vocabulary(texts)
+        out["vocabulary_size"] = len(out["vocabulary"])
+        out["targets"] = len({(e["scene"], e["target_instance_id"]) for e in eps})
     return out
 
 
@@ -176,10 +191,10 @@ def _overview_table(stats: list[dict]) -> list[str]:
     return _table(header, rows)
 
 
-def _instruction_table(stats: list[dict], all_vocab: int) -> list[str]:
+def _instruction_table(stats: list[dict], all_vocab: int, label: str = "instructions") -> list[str]:
     header = [
         "split",
-        "instructions",
+        label,
         "words: mean",
         "std",
         "min",
@@ -210,6 +225,7 @@ def _count_table(stats: list[dict], key: str, label: str) -> list[str]:
 def task_markdown(task: str, stats: list[dict], figures: dict[str, str]) -> list[str]:
     title = {
         "objectnav": "ObjectNav (`VistaObjectNav-v1`)",
+        "langobjectnav": "Described objects, Pasture-style (`VistaLangObjectNav-v1`)",
         "r2r": "R2R route instructions (`VistaR2R-v1`)",
     }
     lines = [f"## {title.get(task, task)}", ""]
@@ -239,6 +255,22 @@ def task_markdown(task: str, stats: list[dict], figures: dict[str, str]) -> list
             [{**s, "room_types": {_nice_room(k): v for k, v in s["room_types"].items()}} for s in stats],
             "room_types", "room type",
         ) + [""]  # fmt: skip
+    elif task == "langobjectnav":
+        all_vocab = len(set().union(*(s["vocabulary"] for s in stats))) if stats else 0
+        lines += ["### Descriptions", ""]
+        lines += _instruction_table(stats, all_vocab, "descriptions") + [""]
+        lines += [
+            "Every episode has three descriptions of its target (all counted); words and vocabulary "
+            "as for R2R. Targets: distinct (scene, instance) pairs.",
+            "",
+            "| split | targets |",
+            "|---|---|",
+        ]
+        lines += [f"| {s['split']} | {s['targets']} |" for s in stats] + [""]
+        lines += [f"![langobjectnav description lengths]({figures['instruction_length']})", ""]
+        val = [s for s in stats if s["split"] in _LANG]
+        lines += ["### Target categories of the val splits (episodes per category)", ""]
+        lines += _count_table(val, "categories", "category") + [""]
     else:
         lines += ["### Target categories (episodes per category)", ""]
         lines += _count_table(stats, "categories", "category") + [""]
@@ -556,13 +588,24 @@ def write_stats(
         names = list(splits.get(task) or TASK_SPLITS[task])
         loaded = [load_split(s, task=task, root=root) for s in names]
         stats = [split_stats(es) for es in loaded]
+        # langobjectnav has 15 splits: its histograms overlay the seven val splits only
+        hist = [s for s in stats if s["split"] in _LANG] if task == "langobjectnav" else stats
+        hist = hist or stats
         figs = {
             "path_length": _rel(
-                histogram_png(stats, "path_lengths", out / f"{task}_path_length.png",
+                histogram_png(hist, "path_lengths", out / f"{task}_path_length.png",
                               "shortest-path length (m)", f"{task}: shortest-path length per split"),
                 out,
             )
         }  # fmt: skip
+        if task == "langobjectnav":
+            figs["instruction_length"] = _rel(
+                histogram_png(hist, "instruction_words", out / "langobjectnav_description_length.png",
+                              "description length (words)",
+                              "langobjectnav: description length per split", integer=True),
+                out,
+            )  # fmt: skip
+            md_lang_examples = _description_examples(loaded)
         if task == "r2r":
             figs["instruction_length"] = _rel(
                 histogram_png(stats, "instruction_words", out / "r2r_instruction_length.png",
@@ -574,10 +617,26 @@ def write_stats(
             ex_set = loaded[names.index(ex_split)]
             examples_md = _examples(ex_set, out, n_examples)
         md += task_markdown(task, stats, figs)
+        if task == "langobjectnav":
+            md += md_lang_examples
     md += examples_md
     text = "\n".join(md).rstrip() + "\n"
     (out / "STATS.md").write_text(text, encoding="utf-8")
     return text
+
+
+def _description_examples(loaded: Sequence[EpisodeSet]) -> list[str]:
+    val = [es for es in loaded if es.split in _LANG]
+    if not val:
+        return []
+    lines = ["### Example descriptions (the first episodes of each val split)", ""]
+    for es in val:
+        lines += [f"**{es.split}**", ""]
+        for ep in es.episodes[:N_DESCRIPTION_EXAMPLES]:
+            texts = "; ".join(f"“{t}”" for t in episode_instructions(ep))
+            lines += [f"- `{ep['scene']}` / `{ep['target_instance_id']}`: {texts}"]
+        lines += [""]
+    return lines
 
 
 def _examples(es: EpisodeSet, out: Path, n: int) -> list[str]:

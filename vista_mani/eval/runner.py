@@ -795,7 +795,7 @@ def prepare(config: EvalConfig, episode_set: Any = None) -> dict:
     out = Path(config.out)
     if out.exists() and not out.is_dir():
         raise EvalConfigError(f"--out {out}: exists and is not a directory")
-    privileged = policy_is_privileged(factory)
+    privileged = policy_is_privileged(factory, options)
     setup = WorkerSetup(
         env_id=config.env_id,
         split=config.split,

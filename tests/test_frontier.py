@@ -1,0 +1,185 @@
+"""Frontier detection, deterministic ordering and planning on hand-made maps (pure numpy)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from vista_mani.agents.frontier import (
+    FrontierContext,
+    FrontierExplorer,
+    PlanGrid,
+    PlannerConfig,
+    apply_scorer,
+    choose_action,
+    cluster_frontiers,
+    detect_frontiers,
+    disc_mask,
+    find_frontiers,
+)
+from vista_mani.agents.mapping import MOVE_AHEAD, MapConfig, OccupancyMap, Pose2D, apply_action
+
+
+def hand_map(free_rects=(), wall_rects=(), size_m: float = 8.0) -> OccupancyMap:
+    """A map whose free / occupied cells are the given rectangles (x0, y0, x1, y1) in metres."""
+    m = OccupancyMap(MapConfig(size_m=size_m))
+    xy = m.to_xy(np.stack(np.mgrid[0 : m.n, 0 : m.n], axis=-1))
+    for x0, y0, x1, y1 in free_rects:
+        m.free |= (xy[..., 0] >= x0) & (xy[..., 0] < x1) & (xy[..., 1] >= y0) & (xy[..., 1] < y1)
+    for x0, y0, x1, y1 in wall_rects:
+        inside = (xy[..., 0] >= x0) & (xy[..., 0] < x1) & (xy[..., 1] >= y0) & (xy[..., 1] < y1)
+        m.occ_hits[inside] += 1
+    rr, cc = np.nonzero(m.free | (m.occ_hits > 0))
+    m.bbox = [int(rr.min()), int(cc.min()), int(rr.max()), int(cc.max())]
+    return m
+
+
+def ctx(pose: Pose2D) -> FrontierContext:
+    return FrontierContext((pose.x, pose.y), pose.yaw, "mug", 0, 0.05)
+
+
+def test_detect_frontiers_on_a_hand_made_grid():
+    free = np.zeros((6, 8), bool)
+    free[1:5, 1:5] = True
+    unknown = np.zeros((6, 8), bool)
+    unknown[:, 5:] = True
+    unknown[0, 0] = True  # only diagonal to free cell (1, 1): not a frontier
+    f = detect_frontiers(free, unknown)
+    expected = np.zeros_like(free)
+    expected[1:5, 4] = True
+    np.testing.assert_array_equal(f, expected)
+    trav = np.ones_like(free)
+    trav[4, 4] = False
+    assert not detect_frontiers(free, unknown, trav)[4, 4]
+
+
+def test_cluster_frontiers_drops_small_ones_and_orders_by_first_cell():
+    mask = np.zeros((10, 10), bool)
+    mask[6:9, 2] = True  # 3 cells
+    mask[1, 3:8] = True  # 5 cells
+    mask[4, 9] = True  # 1 cell
+    clusters = cluster_frontiers(mask, min_cells=2)
+    assert [len(c) for c in clusters] == [5, 3]
+    assert clusters[0][0].tolist() == [1, 3]
+
+
+def two_door_map() -> OccupancyMap:
+    """A 2 x 2 m room around the origin, walls with one opening east and one west (equally far)."""
+    walls = [(-1.1, -1.1, 1.1, -1.0), (-1.1, 1.0, 1.1, 1.1), (-1.1, -1.1, -1.0, -0.4), (-1.1, 0.4, -1.0, 1.1), (1.0, -1.1, 1.1, -0.4), (1.0, 0.4, 1.1, 1.1)]  # fmt: skip
+    return hand_map(free_rects=[(-1.0, -1.0, 1.0, 1.0), (-1.1, -0.4, 1.1, 0.4)], wall_rects=walls)
+
+
+def test_frontier_order_is_deterministic_and_independent_of_resets():
+    m = two_door_map()
+    pose = Pose2D(0.0, 0.0, 90.0)  # facing north: both doors at |bearing| 90 deg, equal distance
+    grid = PlanGrid(m, PlannerConfig())
+    fr = find_frontiers(grid, grid.field_from_xy((pose.x, pose.y)), pose)
+    assert len(fr) == 2
+    assert fr[0].distance == pytest.approx(fr[1].distance, abs=0.05)
+    # tie on distance and |bearing|: the lower cell index (row-major) goes first, here the west door
+    # (same rows, lower column)
+    assert fr[0].goal_xy[0] < 0 < fr[1].goal_xy[0]
+
+    explorer = FrontierExplorer()
+    first = explorer.step(m, pose, ctx(pose))
+    choices = []
+    for _ in range(5):
+        explorer.reset()
+        s = explorer.step(m, pose, ctx(pose))
+        choices.append((s.action, s.frontier.goal_xy))
+        # a fresh explorer agrees too
+        s2 = FrontierExplorer().step(m, pose, ctx(pose))
+        assert (s2.action, s2.frontier.goal_xy) == choices[-1]
+    assert len(set(choices)) == 1
+    assert choices[0] == (first.action, first.frontier.goal_xy)
+
+
+def test_frontiers_ordered_by_distance_then_bearing():
+    m = two_door_map()
+    pose = Pose2D(0.5, 0.0, 90.0)  # nearer the east door
+    grid = PlanGrid(m, PlannerConfig())
+    fr = find_frontiers(grid, grid.field_from_xy((pose.x, pose.y)), pose)
+    assert fr[0].goal_xy[0] > 0 and fr[0].distance < fr[1].distance
+    assert fr[0].bearing_deg == pytest.approx(-90.0, abs=10)
+
+
+def test_scorer_reorders_and_must_score_every_frontier():
+    m = two_door_map()
+    pose = Pose2D(0.5, 0.0, 90.0)
+    grid = PlanGrid(m, PlannerConfig())
+    fr = find_frontiers(grid, grid.field_from_xy((pose.x, pose.y)), pose)
+    seen = {}
+
+    def prefer_west(frontiers, context):
+        seen["goal"] = context.goal_text
+        return [-f.centroid_xy[0] for f in frontiers]
+
+    ranked = apply_scorer(fr, prefer_west, ctx(pose))
+    assert ranked[0].goal_xy[0] < 0 and seen["goal"] == "mug"
+    assert apply_scorer(fr, lambda f, c: [0.0] * len(f), ctx(pose)) == fr  # ties keep the order
+    with pytest.raises(ValueError, match="scores"):
+        apply_scorer(fr, lambda f, c: [1.0], ctx(pose))
+    explorer = FrontierExplorer(scorer=prefer_west)
+    assert explorer.step(m, pose, ctx(pose)).frontier.goal_xy[0] < 0
+
+
+def test_small_enclosed_unknown_pockets_are_not_frontiers():
+    m = hand_map(free_rects=[(-1.0, -1.0, 1.0, 1.0)], wall_rects=[(-1.1, -1.1, 1.1, -1.0), (-1.1, 1.0, 1.1, 1.1), (-1.1, -1.1, -1.0, 1.1), (1.0, -1.1, 1.1, 1.1)])  # fmt: skip
+    # a 20 x 20 cm hole of unknown in the middle of the room (under a stool, say)
+    rc = m.to_cell(np.array([[0.3, 0.3], [0.5, 0.5]]))
+    m.free[rc[0, 0] : rc[1, 0], rc[0, 1] : rc[1, 1]] = False
+    grid = PlanGrid(m, PlannerConfig())
+    pose = Pose2D(-0.5, -0.5, 0.0)
+    assert find_frontiers(grid, grid.field_from_xy((pose.x, pose.y)), pose) == []
+    grid = PlanGrid(m, PlannerConfig(min_pocket_m2=0.0))
+    assert len(find_frontiers(grid, grid.field_from_xy((pose.x, pose.y)), pose)) == 1
+
+
+def drive(
+    grid: PlanGrid, fld: np.ndarray, pose: Pose2D, max_steps: int = 120
+) -> tuple[Pose2D, int]:
+    """Follow choose_action with the map as the world (moves it rejects do not happen)."""
+    for t in range(max_steps):
+        action, _ = choose_action(grid, fld, pose)
+        if action is None:
+            return pose, t
+        new = apply_action(pose, action)
+        if action == MOVE_AHEAD:
+            assert grid.moves_ok(np.array([[pose.x, pose.y]]), np.array([[new.x, new.y]]))[0]
+        pose = new
+    return pose, max_steps
+
+
+def test_planner_reaches_a_goal_around_a_wall():
+    # room 4 x 4 m, a wall at x = 0 from the south side up to y = 1.0 (a 1 m gap in the north)
+    walls = [(-0.05, -2.0, 0.05, 1.0)]
+    m = hand_map(free_rects=[(-2.0, -2.0, 2.0, 2.0)], wall_rects=walls + [(-2.1, -2.1, 2.1, -2.0), (-2.1, 2.0, 2.1, 2.1), (-2.1, -2.1, -2.0, 2.1), (2.0, -2.1, 2.1, 2.1)])  # fmt: skip
+    grid = PlanGrid(m, PlannerConfig())
+    goal = disc_mask(grid, (1.0, -1.0), 0.15) & grid.traversable
+    fld = grid.travel_field(goal)
+    start = Pose2D(-1.0, -1.0, 0.0)  # facing the wall
+    assert math.isfinite(float(grid.lookup(fld, np.array([start.x, start.y]))[()]))
+    end, steps = drive(grid, fld, start)
+    assert float(grid.lookup(fld, np.array([end.x, end.y]))[()]) == 0.0
+    assert steps < 80
+    # a straight line would be 2 m; going round the wall is longer than that
+    assert float(grid.lookup(fld, np.array([start.x, start.y]))[()]) > 3.0
+
+
+def test_unreachable_goal_gives_no_action():
+    walls = [(-0.05, -2.0, 0.05, 2.0)]  # the wall closes the room completely
+    m = hand_map(free_rects=[(-2.0, -2.0, 2.0, 2.0)], wall_rects=walls + [(-2.1, -2.1, 2.1, -2.0), (-2.1, 2.0, 2.1, 2.1), (-2.1, -2.1, -2.0, 2.1), (2.0, -2.1, 2.1, 2.1)])  # fmt: skip
+    grid = PlanGrid(m, PlannerConfig())
+    fld = grid.travel_field(disc_mask(grid, (1.0, -1.0), 0.15) & grid.traversable)
+    assert choose_action(grid, fld, Pose2D(-1.0, -1.0, 0.0)) == (None, None)
+
+
+def test_explorer_gives_up_on_an_unreachable_frontier_and_reports_none():
+    m = two_door_map()
+    ex = FrontierExplorer(PlannerConfig(goal_patience=3))
+    pose = Pose2D(0.0, 0.0, 90.0)
+    # the agent never moves (every action is ignored): it must cycle through and give up
+    results = [ex.step(m, pose, ctx(pose)) for _ in range(12)]
+    assert results[-1].action is None and len(ex.excluded) >= 2
