@@ -185,6 +185,12 @@ DATA_COMMANDS: dict[str, tuple[str, str, str, str]] = {
     "localizer": ("vista_mani.agents.localizers.learned_data", "add_data_arguments", "data_cli",
                   "render frames + masks from train/val scenes for the learned localizer"),
 }  # fmt: skip
+RESULTS_COMMANDS: dict[str, tuple[str, str, str, str]] = {
+    "baselines": ("vista_mani.eval.baseline_results", "add_arguments", "cli",
+                  "evaluate the baselines on val ObjectNav and the Pasture splits; write docs/results.md"),
+    "localizer": ("vista_mani.agents.localizers.learned_train", "add_evaluate_arguments",
+                  "evaluate_cli", "mask IoU of the learned localizer on the val frames"),
+}  # fmt: skip
 TRAIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
     "localizer": ("vista_mani.agents.localizers.learned_train", "add_train_arguments", "train_cli",
                   "train the learned text-conditioned localizer and write its shipped weights"),
@@ -358,6 +364,7 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     ds.set_defaults(func=cmd_datasets_stats)
     _lazy_group(sub, "data", "build training data and statistics", DATA_COMMANDS, argv, fmt)
     _lazy_group(sub, "train", "train the embedded models", TRAIN_COMMANDS, argv, fmt)
+    _lazy_group(sub, "results", "evaluate and write the results documents", RESULTS_COMMANDS, argv, fmt)
     return p
 
 
