@@ -95,7 +95,11 @@ def test_targets_per_split():
         per_scene = Counter(e["scene"] for e in _split(name))
         assert set(per_scene.values()) == {24}
         cats = Counter(e["object_type"] for e in _split(name))
-        assert set(cats) == set(TARGET_CATEGORIES) and set(cats.values()) == {30}
+        # 2 per target; a target left out (no distractor fitted, no unique description) gives its
+        # episodes to the other targets of its scene
+        assert set(cats) == set(TARGET_CATEGORIES) and min(cats.values()) >= 24, cats
+        if not name.endswith("_distractors"):
+            assert set(cats.values()) == {30}
     assert {e["object_type"] for e in _split("uncommon")} == set(UNCOMMON_CATEGORIES)
     hid, ctl = _split("hidden"), _split("hidden_control")
     assert {(e["scene"].split("~")[0], e["target_instance_id"]) for e in hid} == {
@@ -104,9 +108,14 @@ def test_targets_per_split():
     assert {e["description"] for e in hid} == {e["description"] for e in ctl}
 
 
-@pytest.mark.parametrize("name", VAL_SPLITS + TRAIN_SPLITS + ("mini",))
+@pytest.mark.parametrize(
+    "name",
+    VAL_SPLITS + ("mini",) + tuple(pytest.param(s, marks=pytest.mark.slow) for s in TRAIN_SPLITS),
+)
 def test_checker_passes_on_every_episode(name):
-    """Each of the three descriptions parses to its clauses and picks out exactly the target."""
+    """Each of the three descriptions parses to its clauses and picks out exactly the target.
+
+    The train splits are marked slow (about a minute each: their 60 variant scenes are regenerated)."""
     for ep in _split(name):
         ld.check_episode(ep)
         assert len(set(ep["descriptions"])) >= 2 or ep["lang_split"] == "uncommon"

@@ -21,7 +21,7 @@ def test_make_reset_step_and_description():
     try:
         obs, info = env.reset(seed=3)
         u = env.unwrapped
-        ep = u.current_episodes()[0]
+        ep = u.current_episodes[0]
         assert u.current_descriptions == [ep["description"]]
         assert obs["rgb"].shape[-3:] == (224, 224, 3)
         obs, _, term, trunc, info = env.step(1)
