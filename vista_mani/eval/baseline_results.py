@@ -94,7 +94,9 @@ def run_all(runs: Path, bls: list[Baseline], on_n: int, lang_n: int, workers: in
             if n <= 0:
                 continue
             out = runs / b.slug / split
-            print(f"[results] {b.slug} on {env_id} {split} ({n} episodes) -> {out}", file=sys.stderr)
+            print(
+                f"[results] {b.slug} on {env_id} {split} ({n} episodes) -> {out}", file=sys.stderr
+            )
             evaluate(
                 EvalConfig(out=out, env_id=env_id, split=split, agent=b.agent,
                            agent_options=dict(b.options), episodes=n, workers=workers, resume=True,
@@ -146,7 +148,10 @@ def build_markdown(runs: Path, bls: list[Baseline], on_n: int, lang_n: int) -> s
         L.append(
             f"| {b.label} | {s['episodes']} | {_ci(s['metrics']['success'])} | "
             f"{_ci(s['metrics']['spl'])} | "
-            + " | ".join(f"{100 * ft.get(k, {}).get('fraction', 0):.1f}" for k in ("exploration", "planning", "vision"))  # fmt: skip
+            + " | ".join(
+                f"{100 * ft.get(k, {}).get('fraction', 0):.1f}"
+                for k in ("exploration", "planning", "vision")
+            )  # fmt: skip
             + " |"
         )
     L += [
@@ -174,14 +179,18 @@ def build_markdown(runs: Path, bls: list[Baseline], on_n: int, lang_n: int) -> s
         for _, split, _ in splits[1:]:
             s = _summary(runs, b, split)
             cells.append(
-                "-" if s is None else f"{100 * s['metrics']['success']['mean']:.1f} / "
+                "-"
+                if s is None
+                else f"{100 * s['metrics']['success']['mean']:.1f} / "
                 f"{100 * s['metrics']['spl']['mean']:.1f} (n={s['episodes']})"
             )
         L.append(f"| {b.label} | " + " | ".join(cells) + " |")
     L += [""]
     # per category on ObjectNav
     L += ["## Val ObjectNav per category (SR %)", ""]
-    cats = sorted({c for b in ran for c in ((_summary(runs, b, "val") or {}).get("per_category") or {})})
+    cats = sorted(
+        {c for b in ran for c in ((_summary(runs, b, "val") or {}).get("per_category") or {})}
+    )
     if cats:
         L += ["| category | " + " | ".join(b.slug for b in ran) + " |"]
         L += ["|---|" + "---|" * len(ran)]
@@ -189,9 +198,14 @@ def build_markdown(runs: Path, bls: list[Baseline], on_n: int, lang_n: int) -> s
             row = []
             for b in ran:
                 pc = ((_summary(runs, b, "val") or {}).get("per_category") or {}).get(c)
-                row.append("-" if not pc else f"{100 * pc['metrics']['success']['mean']:.0f} (n={pc['episodes']})")
+                row.append(
+                    "-"
+                    if not pc
+                    else f"{100 * pc['metrics']['success']['mean']:.0f} (n={pc['episodes']})"
+                )
             L.append(f"| {c} | " + " | ".join(row) + " |")  # fmt: skip
         L += [""]
+    L += _learned_card()
     L += [
         "## Published numbers (seed paper, RoboTHOR; other simulator, not comparable one to one)",
         "",
@@ -208,16 +222,54 @@ def build_markdown(runs: Path, bls: list[Baseline], on_n: int, lang_n: int) -> s
     return "\n".join(L)
 
 
+def _learned_card() -> list[str]:
+    """The learned localizer's mask quality on val frames, from its shipped model card."""
+    card_path = Path(__file__).resolve().parents[1] / "data" / "models" / "localizer_learned.json"
+    if not card_path.exists():
+        return []
+    card = json.loads(card_path.read_text())
+    val = card.get("val") or {}
+    L = [
+        "## The learned localizer (mask quality on val frames)",
+        "",
+        f"From its model card (`vista_mani/data/models/localizer_learned.json`): {card.get('parameters')} "
+        f"parameters, {card.get('weights_bytes', 0) / 1e6:.2f} MB, trained {card.get('steps')} steps "
+        f"({card.get('stop')}), threshold {card.get('threshold')} tuned on held-out TRAIN apartments; "
+        f"{val.get('frames', '?')} frames of the 15 val apartments (`vista-mani results localizer`).",
+        "",
+        "| query | n | IoU |",
+        "|---|---|---|",
+    ]
+    for k in ("category", "furniture", "description", "uncommon"):
+        if k in val:
+            L.append(f"| {k} | {val[k]['n']} | {val[k]['iou']:.3f} |")
+    if "mean_iou" in val:
+        L.append(
+            f"| all positives | | {val['mean_iou']:.3f} (pixel F1 {val.get('pixel_f1', 0):.3f}) |"
+        )
+    neg = val.get("negative")
+    if neg:
+        L += ["", f"Absent-object queries that still mark >= 10 pixels: {100 * neg['fpr']:.1f} % "
+              f"(n = {neg['n']})."]  # fmt: skip
+    return L + [""]
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--objectnav-episodes", type=int, default=180, help="first N val ObjectNav episodes")
-    p.add_argument("--lang-episodes", type=int, default=48, help="first N episodes of each Pasture split")
+    p.add_argument(
+        "--objectnav-episodes", type=int, default=180, help="first N val ObjectNav episodes"
+    )
+    p.add_argument(
+        "--lang-episodes", type=int, default=48, help="first N episodes of each Pasture split"
+    )
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--runs", default="runs/results", help="run directories")
     p.add_argument("--out", default="docs/results.md")
     p.add_argument("--clip-path", default=None, help="local CLIP checkpoint (save_pretrained dir)")
     p.add_argument("--owl-path", default=None, help="local OWL-ViT checkpoint")
     p.add_argument("--only", nargs="+", default=None, help="run only these agent slugs")
-    p.add_argument("--report-only", action="store_true", help="rebuild the document without evaluating")
+    p.add_argument(
+        "--report-only", action="store_true", help="rebuild the document without evaluating"
+    )
 
 
 def cli(args: argparse.Namespace) -> int:
@@ -240,4 +292,3 @@ def cli(args: argparse.Namespace) -> int:
     print(md)
     print(f"wrote {out}", file=sys.stderr)
     return 0
-
