@@ -24,7 +24,7 @@ import numpy as np
 
 from . import splits
 from .actions import STOP, AgentPose, next_pose
-from .episodes import data_root, load_split, validate_episode, write_manifest, write_split
+from .episodes import data_root, validate_episode, write_manifest, write_split
 from .geometry import SceneGeometry, geometric_target_pixels, goal_field, min_target_pixels
 from .oracle import ShortestPathFollower, follower_goal
 from .presets import get_preset
@@ -268,17 +268,10 @@ def generate_all(split_names: list[str], root: Path | None = None, workers: int 
 
 
 def verify(split_names: list[str], root: Path | None = None) -> list[str]:
-    """Re-load every split and compare its hash with the manifest; returns a list of problems."""
-    from .episodes import load_manifest
+    """Re-load every split and compare its hash and count with the manifest; returns the problems."""
+    from .episodes import verify_splits
 
-    problems = []
-    man = load_manifest("objectnav", root)
-    for split in split_names:
-        es = load_split(split, "objectnav", root)
-        want = man["splits"].get(split, {}).get("sha256")
-        if want != es.sha256:
-            problems.append(f"{es.path}: sha256 {es.sha256} does not match the manifest ({want})")
-    return problems
+    return verify_splits("objectnav", split_names, root)
 
 
 ALL_SPLITS = ["train", "val", "test", "mini"]
@@ -317,12 +310,10 @@ def generate_cli(args: argparse.Namespace) -> int:
 
 
 def verify_cli(args: argparse.Namespace) -> int:
+    from .episodes import report_problems
+
     mod = _task_module(args)
     if mod is not None:
         return mod.verify_cli(args)
     names = getattr(args, "splits", None) or ALL_SPLITS
-    problems = verify(names, Path(args.root) if getattr(args, "root", None) else None)
-    for p in problems:
-        print(p, file=sys.stderr)
-    print("ok" if not problems else f"{len(problems)} problem(s)")
-    return 1 if problems else 0
+    return report_problems(verify(names, Path(args.root) if getattr(args, "root", None) else None))

@@ -167,3 +167,39 @@ def load_manifest(task: str = "objectnav", root: Path | None = None) -> dict:
     if not path.exists():
         raise EpisodeError(f"{path}: no manifest; run `vista-mani datasets generate`")
     return json.loads(path.read_text())
+
+
+def verify_splits(task: str, split_names, root: Path | None = None, validate=None) -> list[str]:
+    """Problems found re-loading ``split_names`` of ``task``: unreadable files, episodes ``validate``
+    rejects (it gets ``(episode, where)``), and hashes or counts that differ from the manifest."""
+    problems: list[str] = []
+    man = load_manifest(task, root)
+    for split in split_names:
+        try:
+            es = load_split(split, task, root)
+            if validate is not None:
+                for i, ep in enumerate(es.episodes, 1):
+                    validate(ep, where=f"{es.path}:{i}")
+        except EpisodeError as e:
+            problems.append(str(e))
+            continue
+        entry = man.get("splits", {}).get(split, {})
+        if entry.get("sha256") != es.sha256:
+            problems.append(
+                f"{es.path}: sha256 {es.sha256} does not match the manifest ({entry.get('sha256')})"
+            )
+        if entry.get("episodes") != len(es.episodes):
+            problems.append(
+                f"{es.path}: {len(es.episodes)} episodes, the manifest says {entry.get('episodes')}"
+            )
+    return problems
+
+
+def report_problems(problems: list[str]) -> int:
+    """Print ``problems`` (stderr) and a verdict (stdout); the CLI exit status."""
+    import sys
+
+    for p in problems:
+        print(p, file=sys.stderr)
+    print("ok" if not problems else f"{len(problems)} problem(s)")
+    return 1 if problems else 0

@@ -50,7 +50,6 @@ from .descriptions import (
 )
 from .episodes import (
     data_root,
-    load_manifest,
     load_split,
     validate_episode,
     write_manifest,
@@ -380,14 +379,10 @@ def _write(task_dir: Path, split: str, eps, rej, seconds: float) -> None:
 
 
 def verify(split_names, root: Path | None = None) -> list[str]:
-    problems = []
-    man = load_manifest(TASK, root)
-    for split in split_names:
-        es = load_split(split, TASK, root)
-        want = man["splits"].get(split, {}).get("sha256")
-        if want != es.sha256:
-            problems.append(f"{es.path}: sha256 {es.sha256} does not match the manifest ({want})")
-    return problems
+    """Re-load every split and compare its hash and count with the manifest; returns the problems."""
+    from .episodes import verify_splits
+
+    return verify_splits(TASK, split_names, root)
 
 
 def generate_cli(args: argparse.Namespace) -> int:
@@ -398,9 +393,7 @@ def generate_cli(args: argparse.Namespace) -> int:
 
 
 def verify_cli(args: argparse.Namespace) -> int:
+    from .episodes import report_problems
+
     names = getattr(args, "splits", None) or list(ALL_SPLITS)
-    problems = verify(names, Path(args.root) if getattr(args, "root", None) else None)
-    for p in problems:
-        print(p, file=sys.stderr)
-    print("ok" if not problems else f"{len(problems)} problem(s)")
-    return 1 if problems else 0
+    return report_problems(verify(names, Path(args.root) if getattr(args, "root", None) else None))

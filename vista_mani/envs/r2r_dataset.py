@@ -46,7 +46,6 @@ from .actions import MOVE_AHEAD, STOP, AgentPose, next_pose
 from .episodes import (
     EpisodeError,
     data_root,
-    load_split,
     validate_episode,
     write_manifest,
     write_split,
@@ -359,27 +358,9 @@ def generate_all(split_names: list[str], root: Path | None = None, workers: int 
 
 def verify(split_names: list[str], root: Path | None = None) -> list[str]:
     """Re-load every split, re-validate its R2R fields and compare hashes and counts with the manifest."""
-    from .episodes import load_manifest
+    from .episodes import verify_splits
 
-    problems = []
-    man = load_manifest(TASK, root)
-    for split in split_names:
-        try:
-            es = load_split(split, TASK, root)
-            for i, ep in enumerate(es.episodes, 1):
-                validate_r2r_episode(ep, where=f"{es.path}:{i}")
-        except EpisodeError as e:
-            problems.append(str(e))
-            continue
-        entry = man.get("splits", {}).get(split, {})
-        want = entry.get("sha256")
-        if want != es.sha256:
-            problems.append(f"{es.path}: sha256 {es.sha256} does not match the manifest ({want})")
-        if entry.get("episodes") != len(es.episodes):
-            problems.append(
-                f"{es.path}: {len(es.episodes)} episodes, the manifest says {entry.get('episodes')}"
-            )
-    return problems
+    return verify_splits(TASK, split_names, root, validate=validate_r2r_episode)
 
 
 def generate_cli(args: argparse.Namespace) -> int:
@@ -393,9 +374,7 @@ def generate_cli(args: argparse.Namespace) -> int:
 
 
 def verify_cli(args: argparse.Namespace) -> int:
+    from .episodes import report_problems
+
     names = getattr(args, "splits", None) or list(SPLITS)
-    problems = verify(names, Path(args.root) if getattr(args, "root", None) else None)
-    for p in problems:
-        print(p, file=sys.stderr)
-    print("ok" if not problems else f"{len(problems)} problem(s)")
-    return 1 if problems else 0
+    return report_problems(verify(names, Path(args.root) if getattr(args, "root", None) else None))

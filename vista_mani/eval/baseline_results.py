@@ -46,6 +46,12 @@ PUBLISHED_ROBOTHOR: dict[str, tuple[float, float]] = {
 }
 
 
+LEARNED_THRESHOLD = "0.9"
+"""The agent's stop/confidence threshold for the learned localizer, tuned on TRAIN episodes: the first
+36 of the objectnav train split gave SR 0.194 / 0.250 / 0.278 at 0.63 (the localizer's pixel-F1
+threshold) / 0.8 / 0.9 (runs/tune_learned_thr*)."""
+
+
 @dataclass(frozen=True)
 class Baseline:
     slug: str
@@ -60,9 +66,10 @@ def baselines(clip_path: str | None, owl_path: str | None) -> list[Baseline]:
         Baseline("cow_gt", "CoW + ground-truth mask [privileged upper bound]", "cow", {"localizer": "gt"}),
         Baseline("cow_gt_commonsense", "CoW + ground-truth mask + commonsense [privileged]", "cow",
                  {"localizer": "gt", "commonsense": "true"}),
-        Baseline("cow_learned", "CoW + learned localizer", "cow", {"localizer": "learned"}),
+        Baseline("cow_learned", "CoW + learned localizer (threshold 0.9)", "cow",
+                 {"localizer": "learned", "threshold": LEARNED_THRESHOLD}),
         Baseline("cow_learned_commonsense", "CoW + learned localizer + commonsense (ESC-style)", "cow",
-                 {"localizer": "learned", "commonsense": "true"}),
+                 {"localizer": "learned", "threshold": LEARNED_THRESHOLD, "commonsense": "true"}),
     ]  # fmt: skip
     for slug, label, loc, path, opt in (
         ("cow_clip_ref", "CoW + CLIP-Ref", "clip_ref", clip_path, "--clip-path"),
