@@ -134,8 +134,10 @@ def build_markdown(runs: Path, bls: list[Baseline], on_n: int, lang_n: int) -> s
         f"`{runs}` (each `summary.json` next to its `episodes.jsonl`). SR and SPL in percent with 95 % "
         "bootstrap confidence intervals; `n` = episodes. Preset `cow` (224x224, 90 deg FOV, 250 steps). "
         "The first N episodes of each split are used (they interleave scenes and categories). "
-        "Thresholds are the localizers' defaults (the learned one's was tuned on train frames); "
-        "nothing was tuned on val.",
+        "Thresholds: the learned localizer's pixel threshold was tuned on held-out train frames and "
+        "the agent's threshold for it (0.9) on 36 train episodes; CoW's published thresholds for the "
+        "CLIP / OWL localizers; nothing was tuned on val. Agents or splits without a finished run "
+        "show '-' or 'not run yet'.",
         "",
         "## Val ObjectNav (`VistaObjectNav-v1`, split `val`)",
         "",
