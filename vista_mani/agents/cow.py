@@ -30,6 +30,7 @@ target.
 
 from __future__ import annotations
 
+import importlib
 import inspect
 import math
 from dataclasses import dataclass
@@ -99,7 +100,8 @@ class CowConfig:
 
 def _load_scorer() -> FrontierScorer:
     try:
-        from vista_mani.agents import commonsense  # type: ignore[attr-defined]
+        # through sys.modules, so a replaced or missing module is seen even after a real import
+        commonsense = importlib.import_module("vista_mani.agents.commonsense")
     except ImportError as e:
         raise PolicyOptionError(
             "option commonsense=true: no frontier scorer is available yet "
