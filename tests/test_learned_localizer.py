@@ -32,7 +32,7 @@ FIXTURE = Path(__file__).parent / "data" / "localizer_learned_val.npz"
 SHIPPED_IOU_FLOOR = 0.12
 """Mean IoU of the shipped weights over the fixture's 190 positive pairs must stay above this (measured
 0.178 at release; an untrained model scores 0.0). The fixture is 24 VAL frames with their pairs and
-MiniLM embeddings (built by ``runs/localizer_make_fixture.py`` from ``runs/localizer_data/val.npz``)."""
+MiniLM embeddings (built by ``scripts/make_localizer_fixture.py`` from ``runs/localizer_data/val.npz``)."""
 SHIPPED_FPR_CEIL = 0.75
 """Negatives' false-positive rate must stay below this (measured 0.556 at release)."""
 
