@@ -201,23 +201,34 @@ def _scene_job(args):
     return scene_episodes(*args)
 
 
+def map_scenes(job, jobs: list, desc: str, workers: int = 1, progress: bool = True) -> list:
+    """``[job(j) for j in jobs]``, in ``workers`` processes when > 1, in order, with a progress bar.
+
+    ``job`` must be a module-level function (it is pickled for the worker processes)."""
+    if workers > 1:
+        with ProcessPoolExecutor(workers) as pool:
+            return list(_progress(pool.map(job, jobs), len(jobs), desc, progress))
+    return [job(j) for j in _progress(jobs, len(jobs), desc, progress)]
+
+
+def merge_rejections(counts) -> dict[str, int]:
+    """Sum per-scene rejection counts by reason."""
+    out: dict[str, int] = {}
+    for r in counts:
+        for k, v in r.items():
+            out[k] = out.get(k, 0) + v
+    return out
+
+
 def generate_split(
     split: str, workers: int = 1, progress: bool = True
 ) -> tuple[list[dict], dict[str, int]]:
     ids = splits.scene_ids(split)
-    jobs = [(sid, split) for sid in ids]
-    results = []
-    if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
-            it = pool.map(_scene_job, jobs)
-            results = list(_progress(it, len(jobs), f"{split} scenes", progress))
-    else:
-        results = [_scene_job(j) for j in _progress(jobs, len(jobs), f"{split} scenes", progress)]
-    eps, rej = [], {}
-    for e, r in results:
-        eps.extend(e)
-        for k, v in r.items():
-            rej[k] = rej.get(k, 0) + v
+    results = map_scenes(
+        _scene_job, [(sid, split) for sid in ids], f"{split} scenes", workers, progress
+    )
+    eps = [e for es, _ in results for e in es]
+    rej = merge_rejections(r for _, r in results)
     eps = _order(eps, ids)
     if split == "mini":
         eps = eps[:MINI_EPISODES]

@@ -128,17 +128,6 @@ def uncommon_nouns() -> dict[str, str]:
     return {c: re.sub(r"(?<!^)(?=[A-Z])", " ", c).lower() for c in UNCOMMON_CATEGORIES}
 
 
-def noun_of(category: str, k: int = 0) -> str:
-    """The ``k``-th noun for a target category, furniture type, uncommon category or room type."""
-    for table in (CATEGORY_NOUNS, FURNITURE_NOUNS, ROOM_NOUNS):
-        if category in table:
-            ns = table[category]
-            return ns[k % len(ns)]
-    if category in uncommon_nouns():
-        return uncommon_nouns()[category]
-    raise KeyError(f"no noun for {category!r}")
-
-
 # ----------------------------------------------------------------------------- rendering
 def render(clauses: dict, rng: np.random.Generator) -> str:
     """Text for ``clauses``; the phrasing of every part is drawn from ``rng``."""
@@ -428,13 +417,6 @@ def check_description(
         raise DescriptionError(
             f"{scene.scene_id}: {text!r} picks out {refs or 'nothing'}, not exactly {target_id!r}"
         )
-
-
-def known_categories() -> tuple[str, ...]:
-    """Every category a description can name: the 12 targets and the uncommon objects."""
-    from .uncommon import UNCOMMON_CATEGORIES
-
-    return TARGET_CATEGORIES + tuple(UNCOMMON_CATEGORIES)
 
 
 assert set(FURNITURE_NOUNS) == set(FURNITURE_TYPES)

@@ -32,13 +32,18 @@ import hashlib
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from . import splits
-from .dataset_gen import _progress, checking_tools, new_rejections, sample_starts
+from .dataset_gen import (
+    checking_tools,
+    map_scenes,
+    merge_rejections,
+    new_rejections,
+    sample_starts,
+)
 from .descriptions import (
     DescriptionError,
     _rect_gap,
@@ -58,18 +63,10 @@ from .episodes import (
 from .lang_scenes import hidden_targets, variant_id
 from .scene_spec import TARGET_CATEGORIES, Instance, SceneSpec
 from .scenes import get_scene
+from .splits import LANG_SPLITS
 
 TASK = "langobjectnav"
 GENERATOR_VERSION = 1
-LANG_SPLITS: tuple[str, ...] = (
-    "uncommon",
-    "appearance",
-    "spatial",
-    "appearance_distractors",
-    "spatial_distractors",
-    "hidden",
-    "hidden_control",
-)
 SCENE_VARIANT: dict[str, str | None] = {
     "uncommon": "uncommon",
     "appearance": None,
@@ -313,21 +310,11 @@ def _scene_job(args):
 def generate_split(split: str, workers: int = 1, progress: bool = True):
     scene_split, _ = parse_split(split)
     ids = splits.scene_ids(scene_split)
-    jobs = [(sid, split) for sid in ids]
-    if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
-            results = list(_progress(pool.map(_scene_job, jobs), len(jobs), split, progress))
-    else:
-        results = [_scene_job(j) for j in _progress(jobs, len(jobs), split, progress)]
-    eps, rej = [], {}
-    for e, r in results:
-        eps.extend(e)
-        for k, v in r.items():
-            rej[k] = rej.get(k, 0) + v
-    eps = _order(eps, ids)
+    results = map_scenes(_scene_job, [(sid, split) for sid in ids], split, workers, progress)
+    eps = _order([e for es, _ in results for e in es], ids)
     for e in eps:
         validate_episode(e)
-    return eps, rej
+    return eps, merge_rejections(r for _, r in results)
 
 
 def generate_all(split_names, root: Path | None = None, workers: int = 1) -> dict:

@@ -303,6 +303,17 @@ def variant_scene(scene_id: str) -> SceneSpec:
     base, variant = split_variant_id(scene_id)
     if variant is None:
         return generate_scene(base)
+    if variant == "hidden":
+        # a target none of whose hiding places can be seen from the navigable area stays in plain view
+        keep: frozenset[str] = frozenset()
+        for _ in range(13):
+            try:
+                return generate_variant(base, scene_id, lambda c, t, k=keep: _hidden(c, t, k))
+            except TargetNotFindable as e:
+                if e.target_id in keep:
+                    raise
+                keep = keep | {e.target_id}
+        raise VariantError(f"{scene_id}: could not hide the targets")  # unreachable: 12 targets
     if variant == "hidden_control":
         hidden = variant_scene(variant_id(base, "hidden"))
 
@@ -313,20 +324,8 @@ def variant_scene(scene_id: str) -> SceneSpec:
             "uncommon": _uncommon,
             "appearance_distractors": _appearance_distractors,
             "spatial_distractors": _spatial_distractors,
-            "hidden": _hidden,
         }[variant]
-    if variant != "hidden":
-        return generate_variant(base, scene_id, extras)
-    # a target none of whose hiding places can be seen from the navigable area stays in plain view
-    keep: frozenset[str] = frozenset()
-    for _ in range(13):
-        try:
-            return generate_variant(base, scene_id, lambda c, t, k=keep: _hidden(c, t, k))
-        except TargetNotFindable as e:
-            if e.target_id in keep:
-                raise
-            keep = keep | {e.target_id}
-    raise VariantError(f"{scene_id}: could not hide the targets")  # unreachable: 12 targets
+    return generate_variant(base, scene_id, extras)
 
 
 def hidden_targets(scene: SceneSpec) -> list[Instance]:

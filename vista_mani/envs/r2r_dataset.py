@@ -34,7 +34,6 @@ import json
 import math
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,6 +42,7 @@ from scipy import ndimage
 
 from . import routes, splits
 from .actions import MOVE_AHEAD, STOP, AgentPose, next_pose
+from .dataset_gen import map_scenes, merge_rejections
 from .episodes import (
     EpisodeError,
     data_root,
@@ -283,29 +283,17 @@ def generate_split(
     if split not in routes.ROUTES_PER_SCENE:
         raise ValueError(f"unknown R2R split {split!r} (known: {SPLITS})")
     ids = splits.scene_ids(routes.ROUTES_PER_SCENE[split][0])
-    jobs = [(split, sid) for sid in ids]
-    if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
-            results = list(_progress(pool.map(_scene_job, jobs), len(jobs), split, progress))
-    else:
-        results = [_scene_job(j) for j in _progress(jobs, len(jobs), split, progress)]
-    keyed, rej = [], {}
-    for s, (eps, r, nd) in enumerate(results):
-        for k, v in r.items():
-            rej[k] = rej.get(k, 0) + v
+    results = map_scenes(
+        _scene_job, [(split, sid) for sid in ids], f"r2r {split} scenes", workers, progress
+    )
+    rej = merge_rejections(r for _, r, _ in results)
+    keyed = []
+    for s, (eps, _, nd) in enumerate(results):
         for ep, x in zip(eps, nd, strict=True):
             route_idx = int(ep["id"].rsplit("_", 1)[1])
             keyed.append(((route_idx, s), ep, x))
     keyed.sort(key=lambda t: t[0])
     return [e for _, e, _ in keyed], rej, [x for _, _, x in keyed]
-
-
-def _progress(it, total, desc, enabled):
-    if not enabled:
-        return it
-    from tqdm import tqdm
-
-    return tqdm(it, total=total, desc=f"r2r {desc} scenes", file=sys.stderr)
 
 
 def generate_all(split_names: list[str], root: Path | None = None, workers: int = 1) -> dict:

@@ -13,6 +13,17 @@ from .styles import STYLE_SETS
 SPLITS: dict[str, int] = {"train": 60, "val": 15, "test": 10}
 MINI_SCENES = 2
 ALL_SPLITS: tuple[str, ...] = ("train", "val", "test", "mini")
+#: The Pasture-style described-object splits of ``VistaLangObjectNav-v1`` (val scenes; ``train_<name>``
+#: on train scenes), see :mod:`vista_mani.envs.lang_dataset`.
+LANG_SPLITS: tuple[str, ...] = (
+    "uncommon",
+    "appearance",
+    "spatial",
+    "appearance_distractors",
+    "spatial_distractors",
+    "hidden",
+    "hidden_control",
+)
 _SEED_BASE = {"train": 100_000, "val": 200_000, "test": 300_000}
 _SEED_RANGE = 100_000
 

@@ -24,15 +24,8 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-LANG_SPLITS = (
-    "uncommon",
-    "appearance",
-    "spatial",
-    "appearance_distractors",
-    "spatial_distractors",
-    "hidden",
-    "hidden_control",
-)
+from vista_mani.envs.splits import LANG_SPLITS
+
 #: SPEC §5: RoboTHOR (SPL, SR) in percent, as published in the seed paper.
 PUBLISHED_ROBOTHOR: dict[str, tuple[float, float]] = {
     "CLIP-Ref": (2.4, 2.7),

@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from vista_mani.envs.episodes import EpisodeSet, load_split
+from vista_mani.envs.splits import LANG_SPLITS
 
-_LANG = ("uncommon", "appearance", "spatial", "appearance_distractors", "spatial_distractors",
-         "hidden", "hidden_control")  # fmt: skip
+_LANG = LANG_SPLITS
 TASK_SPLITS: dict[str, tuple[str, ...]] = {
     "objectnav": ("train", "val", "test", "mini"),
     "langobjectnav": _LANG + tuple(f"train_{s}" for s in _LANG) + ("mini",),
