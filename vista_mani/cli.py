@@ -184,16 +184,24 @@ DATA_COMMANDS: dict[str, tuple[str, str, str, str]] = {
                      "object-furniture co-occurrence statistics of the train scenes (commonsense scorer)"),
     "localizer": ("vista_mani.agents.localizers.learned_data", "add_data_arguments", "data_cli",
                   "render frames + masks from train/val scenes for the learned localizer"),
+    "imagine": ("vista_mani.eval.imagination_data", "add_arguments", "cli",
+                "render goal views + captions and the alignment filter's observations + masks"),
 }  # fmt: skip
 RESULTS_COMMANDS: dict[str, tuple[str, str, str, str]] = {
     "baselines": ("vista_mani.eval.baseline_results", "add_arguments", "cli",
                   "evaluate the baselines on val ObjectNav and the Pasture splits; write docs/results.md"),
     "localizer": ("vista_mani.agents.localizers.learned_train", "add_evaluate_arguments",
                   "evaluate_cli", "mask IoU of the learned localizer on the val frames"),
+    "imagination": ("vista_mani.agents.vista.measure", "add_arguments", "cli",
+                    "measure the imagination model and the alignment filter on val; contact sheet"),
 }  # fmt: skip
 TRAIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
     "localizer": ("vista_mani.agents.localizers.learned_train", "add_train_arguments", "train_cli",
                   "train the learned text-conditioned localizer and write its shipped weights"),
+    "imagination": ("vista_mani.agents.vista.diffusion_train", "add_arguments", "cli",
+                    "train the small text-conditioned diffusion imaginer (shipped weights)"),
+    "paf": ("vista_mani.agents.vista.paf_train", "add_arguments", "cli",
+            "train the Perceptual Alignment Filter (shipped weights)"),
 }  # fmt: skip
 
 

@@ -158,33 +158,6 @@ def _episodes_by_scene(split: str) -> tuple[dict, dict]:
 
 
 # ----------------------------------------------------------------------------- rendering
-class _Renderer:
-    """One privileged env; frames at arbitrary lattice poses via the env's own teleport + render."""
-
-    def __init__(self, preset: str):
-        os.environ.setdefault("LP_NUM_THREADS", "1")
-        import gymnasium as gym
-
-        import vista_mani.envs  # noqa: F401  (registers the env)
-
-        self.env = gym.make("VistaObjectNav-v1", preset=preset, privileged=True)
-        self.u = self.env.unwrapped
-
-    def load(self, episode: dict):
-        self.env.reset(options={"episode": episode})
-        return self.u._states[0]
-
-    def render(self, pose) -> tuple[np.ndarray, np.ndarray]:
-        st = self.u._states[0]
-        st.pose = pose
-        self.u._teleport()
-        f = self.u._render_frame()
-        return f["rgb"][0].cpu().numpy(), f["segmentation"][0].cpu().numpy()
-
-    def close(self) -> None:
-        self.env.close()
-
-
 def _poses(state, episodes: list[dict], n: int, rng: np.random.Generator, preset) -> list:
     """``n`` lattice poses: ~25 % episode poses, ~50 % near-object views, ~25 % random."""
     from vista_mani.envs.actions import HORIZON_LIMITS_DEG, AgentPose
@@ -313,7 +286,9 @@ def _render_jobs(args: tuple[list[SceneJob], DataConfig, bool]) -> list[dict]:
     preset = get_preset(cfg.preset)
     split = jobs[0].split
     nav, lang = _episodes_by_scene(split)
-    ren = _Renderer(cfg.preset)
+    from vista_mani.envs.frame_renderer import FrameRenderer
+
+    ren = FrameRenderer(cfg.preset)
     out = []
     it = _progress(jobs, f"render {split}", progress)
     try:

@@ -66,6 +66,10 @@ class TrainConfig:
     """Held-out pairs scored at each periodic evaluation (the final tuning uses all of them)."""
     patience: int = 5
     time_limit_min: float = 25.0
+    """Wall-clock budget; 0 means none. A run cut by it is reproduced with ``stop_at``."""
+    stop_at: int = 0
+    """Stop after this many steps while the schedule still spans ``steps`` (0: run all of them).
+    This is how a time-limited run is replayed exactly: same steps, same learning rates."""
     threads: int = 2
     augment: bool = True
     enc_channels: tuple[int, ...] = (16, 32, 64, 128)
@@ -377,7 +381,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
             bar.update(1)
             bar.set_postfix(loss=f"{np.mean(run_loss[-50:]):.3f}", best=f"{state['best']:.3f}")
         last = state["step"] >= cfg.steps
-        over = (time.time() - t_start) / 60 > cfg.time_limit_min
+        over = cfg.time_limit_min > 0 and (time.time() - t_start) / 60 > cfg.time_limit_min
+        cut = cfg.stop_at > 0 and state["step"] >= cfg.stop_at
+        over = over or cut
         if state["step"] % cfg.eval_every == 0 or last or over:
             ps, ph, nh = pair_histograms(model, ho, ho_eval)
             thr, f1 = best_threshold(ph, nh)
@@ -419,6 +425,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
             )
             if state["bad"] >= cfg.patience:
                 stop = f"early stop: no held-out improvement in {cfg.patience} evaluations"
+                break
+            if cut:
+                stop = f"stop_at {cfg.stop_at} steps"
                 break
             if over:
                 stop = f"time limit {cfg.time_limit_min} min"
@@ -518,7 +527,15 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
     parser.add_argument("--lr", type=float, default=d.lr)
     parser.add_argument("--eval-every", type=int, default=d.eval_every)
     parser.add_argument("--patience", type=int, default=d.patience)
-    parser.add_argument("--time-limit-min", type=float, default=d.time_limit_min)
+    parser.add_argument(
+        "--time-limit-min", type=float, default=d.time_limit_min, help="0: no time limit"
+    )
+    parser.add_argument(
+        "--stop-at",
+        type=int,
+        default=d.stop_at,
+        help="stop after N steps with the schedule of --steps (replays a time-limited run)",
+    )
     parser.add_argument("--threads", type=int, default=d.threads)
     parser.add_argument("--no-augment", action="store_true")
     parser.add_argument("--resume", action="store_true", help="continue from <work>/checkpoint.pt")
@@ -541,6 +558,7 @@ def train_cli(args: argparse.Namespace) -> int:
         eval_every=args.eval_every,
         patience=args.patience,
         time_limit_min=args.time_limit_min,
+        stop_at=args.stop_at,
         threads=args.threads,
         augment=not args.no_augment,
     )
