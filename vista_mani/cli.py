@@ -372,7 +372,9 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     ds.set_defaults(func=cmd_datasets_stats)
     _lazy_group(sub, "data", "build training data and statistics", DATA_COMMANDS, argv, fmt)
     _lazy_group(sub, "train", "train the embedded models", TRAIN_COMMANDS, argv, fmt)
-    _lazy_group(sub, "results", "evaluate and write the results documents", RESULTS_COMMANDS, argv, fmt)
+    _lazy_group(
+        sub, "results", "evaluate and write the results documents", RESULTS_COMMANDS, argv, fmt
+    )
     return p
 
 
