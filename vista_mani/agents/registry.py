@@ -59,6 +59,7 @@ def _qualname(obj: Any) -> str:
 def _load_builtins() -> None:
     import vista_mani.agents.baselines  # noqa: F401  (registers the baselines)
     import vista_mani.agents.cow  # noqa: F401  (registers the frontier agent)
+    import vista_mani.agents.vista.agent  # noqa: F401  (registers the VISTA agent)
 
 
 def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:

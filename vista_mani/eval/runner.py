@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
 import math
 import multiprocessing as mp
 import os
@@ -166,6 +167,8 @@ class WorkerSetup:
     agent_options: dict
     base_seed: int
     video_dir: str | None
+    trace_dir: str | None = None
+    """Where a policy's per-step trace goes (policies with ``episode_trace() -> list[dict]``)."""
 
 
 def _short_traceback(exc: BaseException) -> str:
@@ -281,6 +284,28 @@ class EpisodeRunner:
         path = Path(self.setup.video_dir) / f"{_safe_name(str(ep['id']))}.mp4"
         return EpisodeVideo(path, ep, self._topdowns[scene])
 
+    def _write_trace(self, ep: dict) -> str | None:
+        """The policy's per-step trace as ``traces/<episode>.jsonl`` (relative path), if it has one."""
+        get = getattr(self.policy, "episode_trace", None)
+        if not self.setup.trace_dir or not callable(get):
+            return None
+        try:
+            rows = get()
+            if not rows:
+                return None
+            d = Path(self.setup.trace_dir)
+            d.mkdir(parents=True, exist_ok=True)
+            name = f"{_safe_name(str(ep['id']))}.jsonl"
+            tmp = d / (name + ".tmp")
+            with open(tmp, "w") as f:
+                for row in rows:
+                    f.write(json.dumps(row, default=float) + "\n")
+            tmp.replace(d / name)
+            return f"traces/{name}"
+        except Exception as e:  # a trace must not cost the episode
+            print(f"[vista-mani] trace for {ep.get('id')} failed: {e}", file=sys.stderr)
+            return None
+
     def run_episode(self, ep: dict, index: int) -> dict:
         """Run one episode and return its record (never raises for policy or env failures)."""
         t0 = time.perf_counter()
@@ -370,6 +395,9 @@ class EpisodeRunner:
                 print(f"[vista-mani] video for {ep['id']} failed: {e}", file=sys.stderr)
         record = self._record(ep, index, seed, traj, geo, hdist, seen, invalid, steps, termination, error, info)  # fmt: skip
         record["video"] = video_path
+        trace_path = self._write_trace(ep)
+        if trace_path is not None:
+            record["trace"] = trace_path
         record["wall_time_s"] = round(time.perf_counter() - t0, 4)
         return record
 
@@ -810,6 +838,7 @@ def prepare(config: EvalConfig, episode_set: Any = None) -> dict:
         agent_options=options,
         base_seed=int(config.seed),
         video_dir=str(out / "videos") if config.video else None,
+        trace_dir=str(out / "traces"),
     )
     jsonl = out / R.EPISODES_FILE
     done: dict[str, dict] = {}

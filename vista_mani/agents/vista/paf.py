@@ -73,9 +73,15 @@ class PerceptualAlignmentFilter(nn.Module):
         return t + self.pos + self.modality[modality]
 
     def forward(
-        self, obs: torch.Tensor, imagined: torch.Tensor, inpainted: torch.Tensor
-    ) -> torch.Tensor:
-        """Inputs (B, 3, S, S) in [0, 1]; returns logits (B, 1, out_size, out_size)."""
+        self,
+        obs: torch.Tensor,
+        imagined: torch.Tensor,
+        inpainted: torch.Tensor,
+        return_embeddings: bool = False,
+    ):
+        """Inputs (B, 3, S, S) in [0, 1]; returns logits (B, 1, out_size, out_size), and with
+        ``return_embeddings`` also the unit-norm encoder embeddings of O_t and I_SD (as :meth:`embed`,
+        without a second encoder pass)."""
         B = obs.shape[0]
         feats = self.encoder(normalize(torch.cat([obs, imagined, inpainted])))
         f_obs = [f[:B] for f in feats]
@@ -94,6 +100,9 @@ class PerceptualAlignmentFilter(nn.Module):
             logits = F.interpolate(
                 logits, size=self.cfg.out_size, mode="bilinear", align_corners=False
             )
+        if return_embeddings:
+            pooled = F.normalize(last.mean(dim=(2, 3)), dim=1)
+            return logits, pooled[:B], pooled[B : 2 * B]
         return logits
 
     @torch.no_grad()

@@ -32,6 +32,12 @@ class Candidate:
 
     key: str
     description: str
+    cues: tuple[tuple[str, float], ...] = ()
+    """Numeric cues behind the description (attention, commonsense, distance_m, ...) for the
+    ``rules`` backend; the LM backends read the description text only."""
+
+    def cue(self, name: str, default: float = 0.0) -> float:
+        return dict(self.cues).get(name, default)
 
 
 @dataclass(frozen=True)

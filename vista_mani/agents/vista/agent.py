@@ -1,0 +1,406 @@
+"""``vista``: the imagine-and-align agent (Adaptive Imagination Scheduler, Visual Imagination Module,
+Perceptual Alignment Filter, navigational chain-of-thought) on the CoW mapping/planning stack.
+
+Per step (all from the agent's own sensors; nothing privileged):
+
+1. **AIS** picks the imagination mode from the previous step's trajectory uncertainty
+   ``u_t = 0.5 * H(reasoner distribution) + 0.5 * deviation`` (deviation: the share of the last 12
+   poses that revisit an earlier spot, plus blocked moves) and the visual-semantic similarity ``s_t``
+   (cosine of the filter encoder's embeddings of I_SD and O_t): **static** iff ``u_t < tau_u`` and
+   ``s_t > tau_s``, else **dynamic**. ``ais=false`` is always dynamic.
+2. **Imagination**: the caption (static: goal text + train-caption priors; dynamic: + the furniture in
+   view) is imagined once per caption (I_SD, cached) and the current view is inpainted (I_inpaint,
+   refreshed when the caption changes and every ``inpaint_every`` steps).
+3. **Alignment**: the filter gives A_t over the view. The goal evidence the planner acts on is the
+   learned text localizer's map L_t *verified* by A_t: pixels outside the (dilated) filter mask are
+   halved, so only pixels both support reach the localizer's threshold (``filter=false``: L_t alone).
+4. **Reasoning**: while exploring, the reasoner chooses among the four nearest frontiers (the
+   candidates A-D) from textual/numeric cues (attention in each direction, commonsense evidence,
+   distance, continuity); its distribution orders the frontiers, and its entropy feeds u_t.
+5. The CoW stack turns the choice into discrete actions: exploit and Stop as in ``cow``.
+
+Ablations: ``imagination=false`` (filter with the imagined inputs blanked), ``filter=false``,
+``ais=false``, ``cot=false`` (same cues, no reasoning stages). :meth:`VistaPolicy.episode_trace`
+returns the per-step record (mode, u_t, s_t, caption, attention summary, the CoT text, action,
+per-stage latency) that the runner writes to ``traces/<episode>.jsonl``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from vista_mani.agents.api import PolicyOptionError, TaskSpec
+from vista_mani.agents.cow import CowPolicy
+from vista_mani.agents.frontier import Frontier, FrontierContext
+from vista_mani.agents.localizers.base import Localizer, make_localizer
+from vista_mani.agents.registry import register_policy
+from vista_mani.agents.vista.reasoning import Candidate, ReasonerError, ReasoningInput
+
+ACTION_NAMES = ("MoveAhead", "RotateLeft", "RotateRight", "LookUp", "LookDown", "Stop")
+
+
+def make_reasoner(name: str, **options: Any):
+    if name == "rules":
+        from vista_mani.agents.vista.reasoner_rules import RulesReasoner
+
+        return RulesReasoner(**options)
+    if name == "hf":
+        from vista_mani.agents.vista.reasoner_hf import HFReasoner
+
+        return HFReasoner(**options)
+    if name == "openai":
+        from vista_mani.agents.vista.reasoner_openai import OpenAIReasoner
+
+        return OpenAIReasoner(**options)
+    raise ReasonerError(f"unknown reasoner {name!r}; known: rules, hf, openai")
+
+
+def direction_mass(amap: np.ndarray, bearing_deg: float, hfov_deg: float = 90.0) -> float:
+    """Mean of ``amap`` in the image column band a bearing falls in (0 when out of view)."""
+    half = hfov_deg / 2
+    if abs(bearing_deg) > half:
+        return 0.0
+    w = amap.shape[1]
+    # bearing is CCW-positive (left); image x grows to the right
+    x = (0.5 - math.tan(math.radians(bearing_deg)) / (2 * math.tan(math.radians(half)))) * w
+    lo, hi = int(max(0, x - w / 8)), int(min(w, x + w / 8))
+    return float(amap[:, lo:hi].mean()) if hi > lo else 0.0
+
+
+def describe_attention(amap: np.ndarray, threshold: float) -> str:
+    """'the mask highlights the left side of the view (12 % of pixels)'."""
+    on = amap >= threshold
+    frac = float(on.mean())
+    if frac < 0.002:
+        return "the mask highlights nothing in view"
+    cols = np.flatnonzero(on.any(0))
+    rows = np.flatnonzero(on.any(1))
+    cx, cy = cols.mean() / amap.shape[1], rows.mean() / amap.shape[0]
+    side = "left side" if cx < 0.38 else "right side" if cx > 0.62 else "centre"
+    height = "upper" if cy < 0.38 else "lower" if cy > 0.62 else "middle"
+    return f"the mask highlights the {height} {side} of the view ({100 * frac:.0f} % of pixels)"
+
+
+class VistaPerception(Localizer):
+    """The localizer slot of the CoW stack, filled by imagination + alignment (module docstring)."""
+
+    name = "vista"
+    privileged = False
+
+    def __init__(self, policy: VistaPolicy):
+        self.p = policy
+        self.text = make_localizer("learned", {})
+        self.threshold = float(self.text.threshold)
+
+    def reset(self, goal: str, task: TaskSpec | None = None) -> None:
+        super().reset(goal, task)
+        self.text.reset(goal, task)
+
+    def relevance(self, observation: dict) -> np.ndarray:
+        return self.p._perceive(observation)
+
+
+@register_policy("vista")
+class VistaPolicy(CowPolicy):
+    """The VISTA agent (see the module docstring).
+
+    Options: ``imagination``, ``filter``, ``ais``, ``cot`` (ablations, default true);
+    ``reasoner`` (``rules`` / ``hf`` / ``openai``) with ``reasoner_path``, ``reasoner_lora``,
+    ``reasoner_url``, ``reasoner_model``; ``imagination_backend`` (``diffusion`` / ``retrieval`` /
+    ``sd15``) with ``imagination_path``; ``tau_u``, ``tau_s`` (AIS thresholds, calibrated on train
+    episodes), ``inpaint_every``, ``paf_weights``, ``threshold`` (the evidence threshold, default: the
+    learned localizer's), ``commonsense`` (ESC-style evidence as a reasoner cue), ``seed``.
+    """
+
+    def __init__(
+        self,
+        imagination: bool = True,
+        filter: bool = True,  # noqa: A002 - the option's public name
+        ais: bool = True,
+        cot: bool = True,
+        reasoner: str = "rules",
+        reasoner_path: str | None = None,
+        reasoner_lora: str | None = None,
+        reasoner_url: str | None = None,
+        reasoner_model: str = "default",
+        imagination_backend: str = "diffusion",
+        imagination_path: str | None = None,
+        tau_u: float = 0.5,
+        tau_s: float = 0.5,
+        inpaint_every: int = 4,
+        paf_weights: str | None = None,
+        threshold: float | None = 0.9,
+        commonsense: bool = True,
+        seed: int = 0,
+        spin_steps: int = 12,
+        stop_distance: float = 0.95,
+        approach_distance: float = 0.8,
+    ) -> None:
+        super().__init__(
+            localizer="learned",
+            threshold=threshold,
+            commonsense=False,
+            spin_steps=spin_steps,
+            stop_distance=stop_distance,
+            approach_distance=approach_distance,
+        )
+        if inpaint_every < 1:
+            raise PolicyOptionError(f"option inpaint_every={inpaint_every}: must be >= 1")
+        self.use_imagination, self.use_filter = bool(imagination), bool(filter)
+        self.use_ais, self.use_cot = bool(ais), bool(cot)
+        self.tau_u, self.tau_s = float(tau_u), float(tau_s)
+        self.inpaint_every = int(inpaint_every)
+        self.seed = int(seed)
+        self.localizer = VistaPerception(self)
+        if threshold is None:
+            self.threshold = self.localizer.threshold
+        opts: dict[str, Any] = {}
+        if reasoner == "hf":
+            if not reasoner_path:
+                raise PolicyOptionError("reasoner=hf needs reasoner_path=DIR (a local causal LM)")
+            opts = {"path": reasoner_path, **({"lora": reasoner_lora} if reasoner_lora else {})}
+        elif reasoner == "openai":
+            if not reasoner_url:
+                raise PolicyOptionError("reasoner=openai needs reasoner_url=http://HOST:PORT/v1")
+            opts = {"url": reasoner_url, "model": reasoner_model}
+        try:
+            self.reasoner = make_reasoner(reasoner, **opts)
+        except ReasonerError as e:
+            raise PolicyOptionError(str(e)) from e
+        self.imaginer = self.paf = self.captioner = None
+        if self.use_imagination or self.use_filter:
+            from vista_mani.agents.vista import paf as P
+
+            self.paf, self.paf_threshold = P.load_weights(paf_weights or P.DEFAULT_WEIGHTS)
+        if self.use_imagination:
+            from vista_mani.agents.vista.captions import TemplateCaptioner
+            from vista_mani.agents.vista.imagination import make_imaginer
+
+            iopts = {"path": imagination_path} if imagination_path else {}
+            if imagination_backend == "diffusion" and imagination_path:
+                iopts = {"weights": imagination_path}
+            self.imaginer = make_imaginer(imagination_backend, **iopts)
+            self.captioner = TemplateCaptioner(localizer=self.localizer.text)
+        self.commonsense_cue = None
+        if commonsense:
+            from vista_mani.agents.commonsense import CommonsenseScorer
+
+            self.commonsense_cue = CommonsenseScorer(landmarks=self.localizer.text)
+        self.frontier_scorer = _ReasonerScorer(self)
+
+    @classmethod
+    def privileged_for(cls, options: dict) -> bool:
+        """Never: VISTA reads only RGB, depth, intrinsics, camera pose and the instruction."""
+        return False
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, task: TaskSpec) -> None:
+        super().reset(task)
+        self.category = task.target_category if task.task != "r2r" else None
+        if self.commonsense_cue is not None:
+            self.commonsense_cue.reset(self.goal, task)
+        self._sd_cache: dict[str, np.ndarray] = {}
+        self._inpaint: np.ndarray | None = None
+        self._inpaint_caption = ""
+        self._u, self._s = 1.0, 0.0
+        self._entropy = 1.0
+        self._mode = "dynamic"
+        self._caption = ""
+        self._amap: np.ndarray | None = None
+        self._reasoning = None
+        self._chosen_xy: tuple[float, float] | None = None
+        self._poses: list[tuple[float, float]] = []
+        self._trace: list[dict] = []
+        self._lat: dict[str, float] = {}
+
+    def episode_trace(self) -> list[dict]:
+        return self._trace
+
+    def act(self, observation: dict) -> int:
+        t0 = time.perf_counter()
+        self._lat = {}
+        self._reasoning = None
+        action = super().act(observation)
+        total = time.perf_counter() - t0
+        r = self._reasoning
+        self._trace.append(
+            {
+                "t": self.t - 1,
+                "mode": self._mode,
+                "u": round(self._u, 4),
+                "s": round(self._s, 4),
+                "caption": self._caption,
+                "attention": self._attention_text,
+                "agent_mode": self.mode,
+                "reasoning": r.text if r else None,
+                "choice": r.choice if r else None,
+                "probs": {k: round(v, 4) for k, v in r.probs.items()} if r else None,
+                "action": ACTION_NAMES[action] if 0 <= action < len(ACTION_NAMES) else action,
+                "latency_ms": {
+                    k: round(1000 * v, 2) for k, v in {**self._lat, "total": total}.items()
+                },
+            }
+        )
+        return action
+
+    # --------------------------------------------------------------- perception
+    def _timed(self, key: str, fn, *args):
+        t0 = time.perf_counter()
+        out = fn(*args)
+        self._lat[key] = self._lat.get(key, 0.0) + time.perf_counter() - t0
+        return out
+
+    def _deviation(self, pose) -> float:
+        self._poses.append((pose.x, pose.y))
+        recent = self._poses[-12:]
+        older = np.asarray(self._poses[:-12]) if len(self._poses) > 12 else None
+        revisit = 0.0
+        if older is not None and len(older):
+            d = np.hypot(*(np.asarray(recent)[:, None, :] - older[None]).transpose(2, 0, 1))
+            revisit = float((d.min(1) < 0.3).mean())
+        blocked = min(1.0, self._blocked_streak / 3)
+        return min(1.0, revisit + blocked)
+
+    def _perceive(self, obs: dict) -> np.ndarray:
+        import torch
+
+        from vista_mani.agents.vista import paf as P
+        from vista_mani.agents.vista.diffusion import inpaint_mask
+        from vista_mani.agents.vista.paf_train import caption_seed
+
+        pose = self.tracker.pose
+        L = self._timed("localizer", self.localizer.text.relevance, obs)
+        rgb = np.asarray(obs["rgb"])
+        if rgb.dtype != np.uint8:
+            rgb = np.clip(rgb * (255 if rgb.max() <= 1.0 else 1), 0, 255).astype(np.uint8)
+        rgb = rgb[..., :3]
+        if self.commonsense_cue is not None:
+            self._timed("commonsense", self.commonsense_cue.observe, obs, pose, self.map)
+        # 1. AIS (from the previous step's u and s)
+        self._u = 0.5 * self._entropy + 0.5 * self._deviation(pose)
+        if not self.use_imagination:
+            self._mode = "none"
+        elif self.use_ais and self._u < self.tau_u and self._s > self.tau_s:
+            self._mode = "static"
+        else:
+            self._mode = "dynamic"
+        self._attention_text = ""
+        if self.paf is None:
+            self._amap = L
+            self._attention_text = describe_attention(L, self.threshold)
+            return L
+        S = self.paf.cfg.image_size
+        o = P.to_input(rgb[None], S)
+        # 2. imagination
+        if self.use_imagination:
+            goal = self.goal
+            if self._mode == "static":
+                cap = self.captioner.static(goal, self.category)
+            else:
+                cap = self._timed("caption", self.captioner.dynamic, goal, rgb, self.category)
+            self._caption = cap
+            if cap not in self._sd_cache:
+                self._sd_cache[cap] = self._timed(
+                    "imagine", self.imaginer.imagine, cap, caption_seed(cap) ^ self.seed
+                )
+            sd_img = self._sd_cache[cap]
+            if (
+                self._inpaint is None
+                or cap != self._inpaint_caption
+                or self.t % self.inpaint_every == 0
+            ):
+                small = (o[0].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+                self._inpaint = self._timed(
+                    "inpaint", self.imaginer.inpaint, small, inpaint_mask((S, S)), cap,
+                    caption_seed(cap) + 1,
+                )  # fmt: skip
+                self._inpaint_caption = cap
+            sd = P.to_input(sd_img[None], S)
+            inp = P.to_input(self._inpaint[None], S)
+        else:
+            sd = torch.zeros_like(o)
+            inp = torch.zeros_like(o)
+        # 3. alignment
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            logits, e_obs, e_sd = self.paf(o, sd, inp, return_embeddings=True)
+            if self.use_imagination:
+                self._s = float((e_obs[0] * e_sd[0]).sum())
+            a = torch.nn.functional.interpolate(
+                torch.sigmoid(logits), size=L.shape, mode="bilinear", align_corners=False
+            )
+        amap = a[0, 0].numpy()
+        self._lat["filter"] = time.perf_counter() - t0
+        self._amap = amap
+        self._attention_text = describe_attention(amap, self.paf_threshold)
+        if not self.use_filter:
+            return L
+        from scipy import ndimage
+
+        support = ndimage.binary_dilation(amap >= self.paf_threshold, iterations=8)
+        return np.where(support, L, 0.5 * L).astype(np.float32)
+
+    # ------------------------------------------------------------------ reasoning
+    def _reason(self, frontiers: Sequence[Frontier], ctx: FrontierContext) -> list[float]:
+        t0 = time.perf_counter()
+        cands = []
+        keys = "ABCD"
+        amap = self._amap if self._amap is not None else np.zeros((1, 1), np.float32)
+        for k, f in zip(keys, frontiers[:4], strict=False):
+            att = direction_mass(amap, f.bearing_deg)
+            cs = self.commonsense_cue.semantic_score(f.centroid_xy) if self.commonsense_cue else 0.0
+            prev = 0.0
+            if self._chosen_xy is not None:
+                prev = float(np.min(np.hypot(*(f.cells_xy - np.asarray(self._chosen_xy)).T)) < 0.5)
+            side = "ahead" if abs(f.bearing_deg) < 30 else "left" if f.bearing_deg > 0 else "right"
+            desc = (
+                f"frontier {f.distance:.1f} m away, {side} ({f.bearing_deg:+.0f} deg), "
+                f"attention {att:.2f}, commonsense {cs:+.1f}" + (", current route" if prev else "")
+            )
+            cands.append(
+                Candidate(
+                    k,
+                    desc,
+                    (
+                        ("attention", att),
+                        ("commonsense", cs),
+                        ("distance_m", f.distance),
+                        ("previous", prev),
+                    ),
+                )
+            )
+        inp = ReasoningInput(
+            instruction=self.goal,
+            candidates=tuple(cands),
+            attention=self._attention_text,
+            map=f"{len(frontiers)} frontiers; step {self.t}",
+            history=tuple(str(x["action"]) for x in self._trace[-5:]),
+            mode=self._mode,
+            caption=self._caption,
+        )
+        out = self.reasoner.reason(inp, cot=self.use_cot)
+        self._reasoning = out
+        self._entropy = out.entropy()
+        i = keys.index(out.choice) if out.choice in keys[: len(cands)] else 0
+        self._chosen_xy = frontiers[i].goal_xy
+        self._lat["reason"] = self._lat.get("reason", 0.0) + time.perf_counter() - t0
+        scores = [-1.0 - r for r in range(len(frontiers))]
+        for j, c in enumerate(cands):
+            scores[j] = out.probs.get(c.key, 0.0)
+        scores[i] = 2.0
+        return scores
+
+
+class _ReasonerScorer:
+    """Adapts the reasoner to the frontier explorer's scorer protocol."""
+
+    def __init__(self, policy: VistaPolicy):
+        self.policy = policy
+
+    def __call__(self, frontiers: Sequence[Frontier], context: FrontierContext) -> list[float]:
+        return self.policy._reason(frontiers, context)
