@@ -102,3 +102,15 @@ def test_attention_helpers():
     assert "nothing" in describe_attention(np.zeros((10, 10)), 0.5)
     assert direction_mass(a, 40.0) > direction_mass(a, 0.0) == 0.0
     assert direction_mass(a, 120.0) == 0.0
+
+
+def test_video_overlay_composes(models):
+    from vista_mani.eval.video import compose_frame
+
+    p, _ = play(models, steps=15)
+    panels, lines = p.video_overlay()
+    assert [n for n, _ in panels] == ["I_SD", "I_inpaint", "A_t"]
+    assert lines[0].startswith("mode ") and lines[1].startswith("caption: ")
+    view = np.zeros((112, 112, 3), np.uint8)
+    frame = compose_frame(view, None, "ep step 1: MoveAhead", panels, lines)
+    assert frame.shape[1] >= 112 + 4 + 112 // 3 and frame.shape[0] >= 112 + 18 * (1 + len(lines))

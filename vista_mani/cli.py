@@ -202,6 +202,8 @@ TRAIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
                     "train the small text-conditioned diffusion imaginer (shipped weights)"),
     "paf": ("vista_mani.agents.vista.paf_train", "add_arguments", "cli",
             "train the Perceptual Alignment Filter (shipped weights)"),
+    "ais": ("vista_mani.agents.vista.ais_calibrate", "add_arguments", "cli",
+            "calibrate the VISTA scheduler's thresholds on train episodes"),
 }  # fmt: skip
 
 

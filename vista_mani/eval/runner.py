@@ -382,7 +382,11 @@ class EpisodeRunner:
             if video is not None:
                 try:
                     name = ACTION_NAMES[idx] if idx is not None else f"invalid {action!r}"[:40]
-                    video.add(obs["rgb"], traj[-1], f"{ep['id']} step {steps}: {name}")
+                    overlay = getattr(self.policy, "video_overlay", None)
+                    panels, lines = overlay() if callable(overlay) else (None, None)
+                    video.add(
+                        obs["rgb"], traj[-1], f"{ep['id']} step {steps}: {name}", panels, lines
+                    )
                 except Exception as e:
                     print(f"[vista-mani] video for {ep['id']} stopped: {e}", file=sys.stderr)
                     video.abort()

@@ -97,27 +97,58 @@ class MapPainter:
         return img
 
 
+def _column(panels: Sequence[tuple[str, np.ndarray]], height: int) -> np.ndarray:
+    """Small labelled panels (a policy's own images: imagination, attention) stacked to ``height``."""
+    import cv2
+
+    side = max(16, height // max(1, len(panels)))
+    tiles = []
+    for label, img in panels:
+        a = np.asarray(img)
+        if a.ndim == 2:  # a [0, 1] map: colour it
+            a = cv2.applyColorMap((np.clip(a, 0, 1) * 255).astype(np.uint8), cv2.COLORMAP_MAGMA)
+            a = a[..., ::-1]
+        a = cv2.resize(_as_rgb(a), (side, side), interpolation=cv2.INTER_NEAREST)
+        cv2.putText(a, label, (2, 10), cv2.FONT_HERSHEY_SIMPLEX, 0.3, (255, 255, 0), 1, cv2.LINE_AA)
+        tiles.append(a)
+    col = np.concatenate(tiles, axis=0)[:height]
+    if col.shape[0] < height:
+        col = np.concatenate([col, np.zeros((height - col.shape[0], side, 3), np.uint8)], axis=0)
+    return col
+
+
 def compose_frame(
-    rgb: np.ndarray, map_img: np.ndarray | None, caption: str | None = None
+    rgb: np.ndarray,
+    map_img: np.ndarray | None,
+    caption: str | None = None,
+    panels: Sequence[tuple[str, np.ndarray]] | None = None,
+    lines: Sequence[str] | None = None,
 ) -> np.ndarray:
-    """RGB view on the left, map on the right (same height), optional caption; padded for ffmpeg."""
+    """RGB view on the left, map on the right (same height), then the policy's own ``panels`` in a
+    column; the caption and the policy's text ``lines`` below. Padded for ffmpeg."""
     import cv2
 
     view = _as_rgb(rgb)
-    panels = [view]
+    parts = [view]
     if map_img is not None:
         if map_img.shape[0] != view.shape[0]:
             map_img, _ = _resize(map_img, view.shape[0])
-        panels.append(np.full((view.shape[0], 4, 3), 255, np.uint8))
-        panels.append(map_img)
-    frame = np.concatenate(panels, axis=1)
-    if caption:
-        bar = np.zeros((max(18, view.shape[0] // 12), frame.shape[1], 3), np.uint8)
-        scale = bar.shape[0] / 30.0
-        cv2.putText(
-            bar, caption, (4, int(bar.shape[0] * 0.75)), cv2.FONT_HERSHEY_SIMPLEX, scale,
-            (255, 255, 255), 1, cv2.LINE_AA,
-        )  # fmt: skip
+        parts.append(np.full((view.shape[0], 4, 3), 255, np.uint8))
+        parts.append(map_img)
+    if panels:
+        parts.append(np.full((view.shape[0], 4, 3), 255, np.uint8))
+        parts.append(_column(panels, view.shape[0]))
+    frame = np.concatenate(parts, axis=1)
+    texts = ([caption] if caption else []) + list(lines or [])
+    if texts:
+        row = max(18, view.shape[0] // 12)
+        bar = np.zeros((row * len(texts), frame.shape[1], 3), np.uint8)
+        scale = row / 30.0
+        for i, t in enumerate(texts):
+            cv2.putText(
+                bar, t[:160], (4, int(row * (i + 0.75))), cv2.FONT_HERSHEY_SIMPLEX, scale,
+                (255, 255, 255), 1, cv2.LINE_AA,
+            )  # fmt: skip
         frame = np.concatenate([frame, bar], axis=0)
     return _pad_to_block(frame)
 
@@ -141,7 +172,12 @@ class EpisodeVideo:
         self.frames = 0
 
     def add(
-        self, rgb: np.ndarray, pose: Sequence[float] | None, caption: str | None = None
+        self,
+        rgb: np.ndarray,
+        pose: Sequence[float] | None,
+        caption: str | None = None,
+        panels: Sequence[tuple[str, np.ndarray]] | None = None,
+        lines: Sequence[str] | None = None,
     ) -> None:
         import imageio.v2 as imageio
 
@@ -149,7 +185,7 @@ class EpisodeVideo:
         if self._painter is None and self.topdown is not None:
             self._painter = MapPainter(self.topdown, view.shape[0], self.episode)
         map_img = self._painter.draw(pose) if self._painter is not None else None
-        frame = compose_frame(view, map_img, caption)
+        frame = compose_frame(view, map_img, caption, panels, lines)
         if self._writer is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = imageio.get_writer(

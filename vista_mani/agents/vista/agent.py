@@ -130,8 +130,8 @@ class VistaPolicy(CowPolicy):
         reasoner_model: str = "default",
         imagination_backend: str = "diffusion",
         imagination_path: str | None = None,
-        tau_u: float = 0.5,
-        tau_s: float = 0.5,
+        tau_u: float | None = None,
+        tau_s: float | None = None,
         inpaint_every: int = 4,
         paf_weights: str | None = None,
         threshold: float | None = 0.9,
@@ -153,7 +153,11 @@ class VistaPolicy(CowPolicy):
             raise PolicyOptionError(f"option inpaint_every={inpaint_every}: must be >= 1")
         self.use_imagination, self.use_filter = bool(imagination), bool(filter)
         self.use_ais, self.use_cot = bool(ais), bool(cot)
-        self.tau_u, self.tau_s = float(tau_u), float(tau_s)
+        from vista_mani.agents.vista.ais_calibrate import load_thresholds
+
+        cal = load_thresholds()  # the train-episode calibration (`vista-mani train ais`)
+        self.tau_u = float(tau_u if tau_u is not None else cal.get("tau_u", 0.5))
+        self.tau_s = float(tau_s if tau_s is not None else cal.get("tau_s", 0.5))
         self.inpaint_every = int(inpaint_every)
         self.seed = int(seed)
         self.localizer = VistaPerception(self)
@@ -220,6 +224,25 @@ class VistaPolicy(CowPolicy):
 
     def episode_trace(self) -> list[dict]:
         return self._trace
+
+    def video_overlay(self) -> tuple[list[tuple[str, np.ndarray]], list[str]]:
+        """The last decision's images (I_SD, I_inpaint, A_t) and text for ``--video``."""
+        panels: list[tuple[str, np.ndarray]] = []
+        if self._caption and self._caption in self._sd_cache:
+            panels.append(("I_SD", self._sd_cache[self._caption]))
+        if self._inpaint is not None:
+            panels.append(("I_inpaint", self._inpaint))
+        if self._amap is not None:
+            panels.append(("A_t", self._amap))
+        r = self._trace[-1] if self._trace else {}
+        lines = [
+            f"mode {r.get('mode')} u={r.get('u')} s={r.get('s')} | {r.get('agent_mode')}",
+            f"caption: {self._caption}" if self._caption else "caption: -",
+            f"{self._attention_text}",
+        ]
+        if r.get("reasoning"):
+            lines += [ln for ln in r["reasoning"].splitlines()]
+        return panels, lines
 
     def act(self, observation: dict) -> int:
         t0 = time.perf_counter()
