@@ -3,8 +3,8 @@
 Why this model: Stable Diffusion cannot be downloaded here, and VISTA needs *some* generative
 imagination that runs on a CPU out of the box. This is the same kind of model at toy-free but small
 scale: a diffusers ``UNet2DConditionModel`` in pixel space (32x32 RGB by default) with cross-attention
-on MiniLM embeddings, trained with the epsilon objective and sampled with DDIM plus classifier-free
-guidance. Training: :mod:`.diffusion_train`.
+on MiniLM embeddings, trained to predict the clean image (``prediction_type``; epsilon and v are
+options) and sampled with DDIM plus classifier-free guidance. Training: :mod:`.diffusion_train`.
 
 Text conditioning: a caption in the imagination grammar ("a kitchen with an oak counter and a red
 mug") becomes up to :data:`MAX_TOKENS` context vectors: the MiniLM embedding of the whole caption and
@@ -51,6 +51,10 @@ class DiffusionConfig:
     attention_head_dim: int = 16
     train_timesteps: int = 1000
     beta_schedule: str = "squaredcos_cap_v2"
+    prediction_type: str = "sample"
+    """What the UNet predicts: "sample" (x0; the default: on a CPU budget of a few hundred steps
+    it gives clean, if smooth, images where epsilon prediction still leaves visible noise),
+    "epsilon" or "v_prediction"."""
 
 
 def build_unet(cfg: DiffusionConfig):
@@ -76,7 +80,11 @@ def build_unet(cfg: DiffusionConfig):
 def train_scheduler(cfg: DiffusionConfig):
     from diffusers import DDPMScheduler
 
-    return DDPMScheduler(num_train_timesteps=cfg.train_timesteps, beta_schedule=cfg.beta_schedule)
+    return DDPMScheduler(
+        num_train_timesteps=cfg.train_timesteps,
+        beta_schedule=cfg.beta_schedule,
+        prediction_type=cfg.prediction_type,
+    )
 
 
 def sample_scheduler(cfg: DiffusionConfig):
@@ -87,6 +95,7 @@ def sample_scheduler(cfg: DiffusionConfig):
         beta_schedule=cfg.beta_schedule,
         clip_sample=True,
         set_alpha_to_one=True,
+        prediction_type=cfg.prediction_type,
     )
 
 
@@ -169,7 +178,7 @@ def sample(
             eps = unet(
                 torch.cat([x, x]), t, encoder_hidden_states=c_all, encoder_attention_mask=m_all
             ).sample
-            e_u, e_c = eps.chunk(2)
+            e_u, e_c = eps.chunk(2)  # the model output (x0, epsilon or v): guidance is linear in all
             x = sched.step(e_u + guidance * (e_c - e_u), t, x).prev_sample
     if known is not None:
         x = known_mask * known + (1 - known_mask) * x
@@ -219,6 +228,7 @@ def load_weights(path: str | Path):
         raise ImaginationError(f"diffusion weights: {p} is not a vista_mani diffusion checkpoint")
     c = dict(blob["config"])
     c["block_out_channels"] = tuple(c["block_out_channels"])
+    c.setdefault("prediction_type", "epsilon")  # checkpoints from before the option
     cfg = DiffusionConfig(**c)
     unet = build_unet(cfg)
     unet.load_state_dict({k: v.float() for k, v in blob["state"].items()})

@@ -1,6 +1,6 @@
 """``vista-mani train imagination``: train the ``diffusion`` imaginer on the imagination data.
 
-Epsilon-prediction DDPM objective on the train goal views (resized to the model's side, random
+DDPM objective (x0 prediction by default, ``--prediction-type``) on the train goal views (resized to the model's side, random
 horizontal flips: the captions name no sides), 10 % caption dropout for classifier-free guidance,
 Adam with warm-up and a cosine schedule, a fixed seed. Every 10th train apartment is held out; its
 denoising loss at fixed (timestep, noise) pairs drives early stopping and the choice of the shipped
@@ -32,8 +32,8 @@ class TrainConfig:
     work: str = "runs/imagination_train"
     seed: int = 0
     steps: int = 4000
-    batch: int = 32
-    lr: float = 4e-4
+    batch: int = 16
+    lr: float = 5e-4
     warmup: int = 100
     cond_dropout: float = 0.1
     holdout_every: int = 10
@@ -46,6 +46,7 @@ class TrainConfig:
     threads: int = 2
     image_size: int = 32
     block_out_channels: tuple[int, ...] = (32, 64, 96)
+    prediction_type: str = "sample"
 
 
 def split_holdout(scenes: np.ndarray, every: int) -> np.ndarray:
@@ -68,8 +69,18 @@ def _embed_all(captions: list[str], work: Path):
     return ctx, valid
 
 
+def target_of(sched, x0, noise, t):
+    """What the UNet must output for its ``prediction_type``."""
+    kind = sched.config.prediction_type
+    if kind == "epsilon":
+        return noise
+    if kind == "sample":
+        return x0
+    return sched.get_velocity(x0, noise, t)
+
+
 def holdout_loss(unet, sched, x0, ctx, valid, seed: int) -> float:
-    """Mean epsilon MSE on the held-out goals at fixed timesteps and noise."""
+    """Mean MSE of the model output on the held-out goals at fixed timesteps and noise."""
     import torch
 
     g = torch.Generator().manual_seed(seed + 7)
@@ -87,7 +98,8 @@ def holdout_loss(unet, sched, x0, ctx, valid, seed: int) -> float:
                 encoder_hidden_states=torch.from_numpy(ctx[sl]),
                 encoder_attention_mask=torch.from_numpy(valid[sl]).float(),
             ).sample
-            losses.append(((eps - noise[sl]) ** 2).mean(dim=(1, 2, 3)))
+            tgt = target_of(sched, x0[sl], noise[sl], t[sl])
+            losses.append(((eps - tgt) ** 2).mean(dim=(1, 2, 3)))
     unet.train()
     return float(torch.cat(losses).mean())
 
@@ -111,7 +123,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     x_all = D.to_unit(data["goal_rgb"], cfg.image_size)
     tr, ho = np.flatnonzero(~held), np.flatnonzero(held)
     mcfg = D.DiffusionConfig(
-        image_size=cfg.image_size, block_out_channels=tuple(cfg.block_out_channels)
+        image_size=cfg.image_size,
+        block_out_channels=tuple(cfg.block_out_channels),
+        prediction_type=cfg.prediction_type,
     )
     unet = D.build_unet(mcfg)
     sched = D.train_scheduler(mcfg)
@@ -160,8 +174,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
         xt = sched.add_noise(x0, noise, t)
         for gr in opt.param_groups:
             gr["lr"] = lr_at(state["step"])
-        eps = unet(xt, t, encoder_hidden_states=c, encoder_attention_mask=m).sample
-        loss = ((eps - noise) ** 2).mean()
+        out = unet(xt, t, encoder_hidden_states=c, encoder_attention_mask=m).sample
+        loss = ((out - target_of(sched, x0, noise, t)) ** 2).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(unet.parameters(), 1.0)
@@ -282,6 +296,9 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=d.threads)
     p.add_argument("--image-size", type=int, default=d.image_size)
     p.add_argument("--channels", type=int, nargs="+", default=list(d.block_out_channels))
+    p.add_argument(
+        "--prediction-type", default=d.prediction_type, choices=["sample", "epsilon", "v_prediction"]
+    )
     p.add_argument("--resume", action="store_true", help="continue from <work>/checkpoint.pt")
     p.add_argument("--no-progress", action="store_true")
     return p
@@ -309,6 +326,7 @@ def cli(args: argparse.Namespace) -> int:
         threads=args.threads,
         image_size=args.image_size,
         block_out_channels=tuple(args.channels),
+        prediction_type=args.prediction_type,
     )
     train(cfg, resume=args.resume, progress=not args.no_progress)
     return 0
