@@ -22,13 +22,7 @@ from vista_mani.agents.vista.sd15 import SD15Imaginer  # noqa: E402
 SIZE = 32
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _one_thread():
-    """Toy models run ~100x faster single-threaded than fighting busy cores for intra-op threads."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _bytes_to_unicode() -> dict[int, str]:

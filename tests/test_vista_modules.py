@@ -25,13 +25,7 @@ from vista_mani.agents.vista.imagination import (  # noqa: E402
 )
 from vista_mani.agents.vista.resnet import ResNet18, load_torchvision_weights  # noqa: E402
 
-
-@pytest.fixture(scope="module", autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 # ----------------------------------------------------------------------------- ResNet-18

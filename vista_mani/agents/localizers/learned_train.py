@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import math
 import os
 import sys
 import time
@@ -334,108 +333,42 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     out_size = image_size // 2
     ho_eval = np.sort(rng.permutation(ho.pairs)[: cfg.eval_pairs])
-    state = {"step": 0, "elapsed": 0.0, "best": -1.0, "best_step": 0, "bad": 0, "history": []}
-    best_state = None
-    ckpt = work / "checkpoint.pt"
-    if resume and ckpt.is_file():
-        c = torch.load(ckpt, map_location="cpu", weights_only=False)
-        model.load_state_dict(c["model"])
-        opt.load_state_dict(c["opt"])
-        state, best_state = c["state"], c["best_state"]
-        rng.bit_generator.state = c["rng"]
-        torch.set_rng_state(c["torch_rng"])
-        print(f"resumed at step {state['step']}", file=sys.stderr)
+    from vista_mani.agents.train_loop import TrainLoop
 
-    def lr_at(step: int) -> float:
-        if step < cfg.warmup:
-            return cfg.lr * (step + 1) / cfg.warmup
-        t = (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup)
-        return cfg.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, t)))
-
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(
-            total=cfg.steps,
-            initial=state["step"],
-            desc="train",
-            file=sys.stderr,
-            dynamic_ncols=True,
-        )
-    t_start = time.time() - state["elapsed"]
-    run_loss, stop = [], ""
-    while state["step"] < cfg.steps:
+    loop = TrainLoop(cfg, work, model, opt, rng, higher_is_better=True, resume=resume,
+                     desc="train", progress=progress)  # fmt: skip
+    while loop.running:
         model.train()
         frames, pairs, fidx = sample_batch(tr, cfg, rng)
         img, txt, fi, target = make_inputs(tr, frames, pairs, fidx, rng, cfg.augment, out_size)
-        for g in opt.param_groups:
-            g["lr"] = lr_at(state["step"])
+        loop.set_lr()
         loss = loss_fn(model(img, txt, fi), target, cfg.dice_weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        state["step"] += 1
-        run_loss.append(float(loss.detach()))
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(loss=f"{np.mean(run_loss[-50:]):.3f}", best=f"{state['best']:.3f}")
-        last = state["step"] >= cfg.steps
-        over = cfg.time_limit_min > 0 and (time.time() - t_start) / 60 > cfg.time_limit_min
-        cut = cfg.stop_at > 0 and state["step"] >= cfg.stop_at
-        over = over or cut
-        if state["step"] % cfg.eval_every == 0 or last or over:
+        due = loop.step_done(
+            float(loss.detach()),
+            loss=f"{np.mean(loop.losses[-50:] or [float(loss.detach())]):.3f}",
+            best=f"{loop.state['best']:.3f}",
+        )
+        if due:
             ps, ph, nh = pair_histograms(model, ho, ho_eval)
             thr, f1 = best_threshold(ph, nh)
             m = metrics(ho, ps, ph, nh, thr)
-            state["history"].append(
-                {
-                    "step": state["step"],
-                    "loss": float(np.mean(run_loss[-cfg.eval_every :])),
-                    "holdout_f1": f1,
-                    "threshold": thr,
-                    "holdout_iou": m["mean_iou"],
-                    "fpr": m["negative"]["fpr"],
-                    "minutes": round((time.time() - t_start) / 60, 2),
-                }
+            loop.record(
+                f1,
+                holdout_f1=f1,
+                threshold=thr,
+                holdout_iou=m["mean_iou"],
+                fpr=m["negative"]["fpr"],
             )
-            if f1 > state["best"]:
-                state.update(best=f1, best_step=state["step"], bad=0)
-                best_state = {k: v.clone() for k, v in model.state_dict().items()}
-            else:
-                state["bad"] += 1
-            state["elapsed"] = time.time() - t_start
-            torch.save(
-                {
-                    "model": model.state_dict(),
-                    "opt": opt.state_dict(),
-                    "state": state,
-                    "best_state": best_state,
-                    "rng": rng.bit_generator.state,
-                    "torch_rng": torch.get_rng_state(),
-                    "config": asdict(cfg),
-                },
-                ckpt,
-            )
-            msg = state["history"][-1]
             print(
-                f"\nstep {msg['step']}: loss {msg['loss']:.3f} holdout F1 {f1:.3f} IoU "
-                f"{m['mean_iou']:.3f} FPR {m['negative']['fpr']:.3f} (thr {thr:.2f})",
+                f"\nstep {loop.step}: loss {loop.state['history'][-1]['loss']:.3f} holdout F1 "
+                f"{f1:.3f} IoU {m['mean_iou']:.3f} FPR {m['negative']['fpr']:.3f} (thr {thr:.2f})",
                 file=sys.stderr,
             )
-            if state["bad"] >= cfg.patience:
-                stop = f"early stop: no held-out improvement in {cfg.patience} evaluations"
-                break
-            if cut:
-                stop = f"stop_at {cfg.stop_at} steps"
-                break
-            if over:
-                stop = f"time limit {cfg.time_limit_min} min"
-                break
-    if bar is not None:
-        bar.close()
-    train_seconds = time.time() - t_start
-    model.load_state_dict(best_state)
+    done = loop.finish()
+    state, stop, train_seconds = loop.state, done["stop"], 60 * done["train_minutes"]
     # threshold: all held-out train pairs
     ps, ph, nh = pair_histograms(model, ho, progress=progress)
     thr, f1 = best_threshold(ph, nh)
@@ -465,7 +398,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
         },
         "steps": state["step"],
         "best_step": state["best_step"],
-        "stop": stop or "step budget",
+        "stop": stop,
         "train_minutes": round(train_seconds / 60, 2),
         "threshold": thr,
         "holdout_train": holdout,

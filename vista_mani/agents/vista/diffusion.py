@@ -178,7 +178,9 @@ def sample(
             eps = unet(
                 torch.cat([x, x]), t, encoder_hidden_states=c_all, encoder_attention_mask=m_all
             ).sample
-            e_u, e_c = eps.chunk(2)  # the model output (x0, epsilon or v): guidance is linear in all
+            e_u, e_c = eps.chunk(
+                2
+            )  # the model output (x0, epsilon or v): guidance is linear in all
             x = sched.step(e_u + guidance * (e_c - e_u), t, x).prev_sample
     if known is not None:
         x = known_mask * known + (1 - known_mask) * x

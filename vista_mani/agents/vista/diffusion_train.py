@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
-import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -130,35 +128,12 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     unet = D.build_unet(mcfg)
     sched = D.train_scheduler(mcfg)
     opt = torch.optim.Adam(unet.parameters(), lr=cfg.lr)
-    state = {"step": 0, "elapsed": 0.0, "best": math.inf, "best_step": 0, "bad": 0, "history": []}
-    best_state = None
-    ckpt = work / "checkpoint.pt"
-    if resume and ckpt.is_file():
-        c = torch.load(ckpt, map_location="cpu", weights_only=False)
-        unet.load_state_dict(c["model"])
-        opt.load_state_dict(c["opt"])
-        state, best_state = c["state"], c["best_state"]
-        rng.bit_generator.state = c["rng"]
-        torch.set_rng_state(c["torch_rng"])
-        print(f"resumed at step {state['step']}", file=sys.stderr)
+    from vista_mani.agents.train_loop import TrainLoop
 
-    def lr_at(step: int) -> float:
-        if step < cfg.warmup:
-            return cfg.lr * (step + 1) / cfg.warmup
-        t = (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup)
-        return cfg.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, t)))
-
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(
-            total=cfg.steps, initial=state["step"], desc="train imagination", file=sys.stderr
-        )
-    t_start = time.time() - state["elapsed"]
-    run_loss, stop = [], ""
+    loop = TrainLoop(cfg, work, unet, opt, rng, higher_is_better=False, resume=resume,
+                     desc="train imagination", progress=progress)  # fmt: skip
     T = sched.config.num_train_timesteps
-    while state["step"] < cfg.steps:
+    while loop.running:
         idx = tr[rng.integers(0, len(tr), cfg.batch)]
         x0 = x_all[idx].clone()
         flip = torch.from_numpy(rng.random(cfg.batch) < 0.5)
@@ -172,67 +147,24 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
         t = torch.from_numpy(rng.integers(0, T, cfg.batch))
         noise = torch.from_numpy(rng.standard_normal(x0.shape).astype(np.float32))
         xt = sched.add_noise(x0, noise, t)
-        for gr in opt.param_groups:
-            gr["lr"] = lr_at(state["step"])
+        loop.set_lr()
         out = unet(xt, t, encoder_hidden_states=c, encoder_attention_mask=m).sample
         loss = ((out - target_of(sched, x0, noise, t)) ** 2).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(unet.parameters(), 1.0)
         opt.step()
-        state["step"] += 1
-        run_loss.append(float(loss.detach()))
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(loss=f"{np.mean(run_loss[-50:]):.4f}")
-        last = state["step"] >= cfg.steps
-        over = cfg.time_limit_min > 0 and (time.time() - t_start) / 60 > cfg.time_limit_min
-        cut = cfg.stop_at > 0 and state["step"] >= cfg.stop_at
-        if state["step"] % cfg.eval_every == 0 or last or over or cut:
+        if loop.step_done(float(loss.detach()), loss=f"{float(loss.detach()):.4f}"):
             hl = holdout_loss(unet, sched, x_all[ho], ctx[ho], valid[ho], cfg.seed)
-            state["history"].append(
-                {
-                    "step": state["step"],
-                    "loss": float(np.mean(run_loss[-cfg.eval_every :])),
-                    "holdout_loss": hl,
-                    "minutes": round((time.time() - t_start) / 60, 2),
-                }
-            )
-            if hl < state["best"]:
-                state.update(best=hl, best_step=state["step"], bad=0)
-                best_state = {k: v.clone() for k, v in unet.state_dict().items()}
-            else:
-                state["bad"] += 1
-            state["elapsed"] = time.time() - t_start
-            torch.save(
-                {
-                    "model": unet.state_dict(),
-                    "opt": opt.state_dict(),
-                    "state": state,
-                    "best_state": best_state,
-                    "rng": rng.bit_generator.state,
-                    "torch_rng": torch.get_rng_state(),
-                    "config": asdict(cfg),
-                },
-                ckpt,
-            )
+            loop.record(hl, holdout_loss=hl)
+            st = loop.state
             print(
-                f"\nstep {state['step']}: loss {state['history'][-1]['loss']:.4f} "
-                f"held-out {hl:.4f} (best {state['best']:.4f} @ {state['best_step']})",
+                f"\nstep {st['step']}: loss {st['history'][-1]['loss']:.4f} "
+                f"held-out {hl:.4f} (best {st['best']:.4f} @ {st['best_step']})",
                 file=sys.stderr,
             )
-            if state["bad"] >= cfg.patience:
-                stop = f"early stop: no held-out improvement in {cfg.patience} evaluations"
-                break
-            if cut:
-                stop = f"stop_at {cfg.stop_at} steps"
-                break
-            if over:
-                stop = f"time limit {cfg.time_limit_min} min"
-                break
-    if bar is not None:
-        bar.close()
-    unet.load_state_dict(best_state)
+    done = loop.finish()
+    state = loop.state
     meta = {"data_hash": manifest.get("hash"), "best_step": state["best_step"]}
     size = D.save_weights(cfg.out, unet, mcfg, meta)
     card = {
@@ -249,12 +181,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
             "train_goals": int(len(tr)),
             "holdout_goals": int(len(ho)),
         },
-        "steps": state["step"],
-        "best_step": state["best_step"],
+        **done,
         "best_holdout_loss": state["best"],
-        "stop": stop or "step budget",
-        "train_minutes": round((time.time() - t_start) / 60, 2),
-        "history": state["history"],
     }
     card["side_files"] = write_side_files(data, cfg)
     Path(cfg.out).with_suffix(".json").write_text(json.dumps(card, indent=1))
@@ -297,7 +225,9 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--image-size", type=int, default=d.image_size)
     p.add_argument("--channels", type=int, nargs="+", default=list(d.block_out_channels))
     p.add_argument(
-        "--prediction-type", default=d.prediction_type, choices=["sample", "epsilon", "v_prediction"]
+        "--prediction-type",
+        default=d.prediction_type,
+        choices=["sample", "epsilon", "v_prediction"],
     )
     p.add_argument("--resume", action="store_true", help="continue from <work>/checkpoint.pt")
     p.add_argument("--no-progress", action="store_true")

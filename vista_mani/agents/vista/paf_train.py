@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import math
 import sys
 import time
 from dataclasses import asdict, dataclass, replace
@@ -242,23 +241,11 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     mc = model.cfg
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     ho_true = targets(data, ho, mc.out_size)
-    state = {"step": 0, "elapsed": 0.0, "best": -1.0, "best_step": 0, "bad": 0, "history": []}
-    best_state = None
-    ckpt = work / "checkpoint.pt"
-    if resume and ckpt.is_file():
-        c = torch.load(ckpt, map_location="cpu", weights_only=False)
-        model.load_state_dict(c["model"])
-        opt.load_state_dict(c["opt"])
-        state, best_state = c["state"], c["best_state"]
-        rng.bit_generator.state = c["rng"]
-        torch.set_rng_state(c["torch_rng"])
-        print(f"resumed at step {state['step']}", file=sys.stderr)
-    bar = _bar(cfg.steps, "train paf", progress)
-    if progress:
-        bar.update(state["step"])
-    t_start = time.time() - state["elapsed"]
-    run_loss, stop = [], ""
-    while state["step"] < cfg.steps:
+    from vista_mani.agents.train_loop import TrainLoop
+
+    loop = TrainLoop(cfg, work, model, opt, rng, higher_is_better=True, resume=resume,
+                     desc="train paf", progress=progress)  # fmt: skip
+    while loop.running:
         model.train()
         idx = tr[rng.integers(0, len(tr), cfg.batch)]
         blank = rng.random(cfg.batch) < cfg.blank_prob
@@ -267,60 +254,18 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        state["step"] += 1
-        run_loss.append(float(loss.detach()))
-        bar.update(1)
-        last = state["step"] >= cfg.steps
-        over = cfg.time_limit_min > 0 and (time.time() - t_start) / 60 > cfg.time_limit_min
-        cut = cfg.stop_at > 0 and state["step"] >= cfg.stop_at
-        if state["step"] % cfg.eval_every == 0 or last or over or cut:
+        if loop.step_done(float(loss.detach()), loss=f"{float(loss.detach()):.3f}"):
             prob = predict(model, data, imag, ho)
             thr, f1 = best_threshold(prob, ho_true)
             m = mask_metrics(prob, ho_true, thr)
-            state["history"].append(
-                {
-                    "step": state["step"],
-                    "loss": float(np.mean(run_loss[-cfg.eval_every :])),
-                    "holdout_pixel_f1": f1,
-                    "holdout_iou": m["iou"],
-                    "threshold": thr,
-                    "minutes": round((time.time() - t_start) / 60, 2),
-                }
-            )
-            if f1 > state["best"]:
-                state.update(best=f1, best_step=state["step"], bad=0)
-                best_state = {k: v.clone() for k, v in model.state_dict().items()}
-            else:
-                state["bad"] += 1
-            state["elapsed"] = time.time() - t_start
-            torch.save(
-                {
-                    "model": model.state_dict(),
-                    "opt": opt.state_dict(),
-                    "state": state,
-                    "best_state": best_state,
-                    "rng": rng.bit_generator.state,
-                    "torch_rng": torch.get_rng_state(),
-                    "config": asdict(cfg),
-                },
-                ckpt,
-            )
+            loop.record(f1, holdout_pixel_f1=f1, holdout_iou=m["iou"], threshold=thr)
             print(
-                f"\nstep {state['step']}: loss {state['history'][-1]['loss']:.3f} held-out pixel F1 "
-                f"{f1:.3f} IoU {m['iou']:.3f} (thr {thr})",
+                f"\nstep {loop.step}: loss {loop.state['history'][-1]['loss']:.3f} held-out pixel "
+                f"F1 {f1:.3f} IoU {m['iou']:.3f} (thr {thr})",
                 file=sys.stderr,
             )
-            if state["bad"] >= cfg.patience:
-                stop = f"early stop: no held-out improvement in {cfg.patience} evaluations"
-                break
-            if cut:
-                stop = f"stop_at {cfg.stop_at} steps"
-                break
-            if over:
-                stop = f"time limit {cfg.time_limit_min} min"
-                break
-    bar.close()
-    model.load_state_dict(best_state)
+    done = loop.finish()
+    state = loop.state
     prob = predict(model, data, imag, ho)
     thr, _ = best_threshold(prob, ho_true)
     holdout = mask_metrics(prob, ho_true, thr)
@@ -342,13 +287,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
             "train_observations": int(len(tr)),
             "holdout_observations": int(len(ho)),
         },
-        "steps": state["step"],
-        "best_step": state["best_step"],
-        "stop": stop or "step budget",
-        "train_minutes": round((time.time() - t_start) / 60, 2),
+        **done,
         "threshold": thr,
         "holdout_train": {"full": holdout, "observation_only": holdout_blank},
-        "history": state["history"],
     }
     Path(cfg.out).with_suffix(".json").write_text(json.dumps(card, indent=1, default=float))
     print(
@@ -404,6 +345,3 @@ def cli(args: argparse.Namespace) -> int:
     )
     train(cfg, resume=args.resume, progress=not args.no_progress)
     return 0
-
-
-_ = math  # (math kept for parity with the other trainers' schedules; Adam here runs at a fixed lr)
