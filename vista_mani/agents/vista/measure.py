@@ -223,7 +223,14 @@ def _wrap(text: str, width: int = 28) -> str:
 
 
 # ----------------------------------------------------------------------------- main
-def measure(data_dir: str, work: str, out_json: str, sheet: str, progress: bool = True) -> dict:
+def measure(
+    data_dir: str,
+    work: str,
+    out_json: str,
+    sheet: str,
+    progress: bool = True,
+    paf_weights: str | None = None,
+) -> dict:
     import torch
 
     from vista_mani.agents.vista import diffusion as D
@@ -234,7 +241,7 @@ def measure(data_dir: str, work: str, out_json: str, sheet: str, progress: bool 
     train = load(Path(data_dir) / "train.npz")
     val = load(Path(data_dir) / "val.npz")
     w = Path(work)
-    model, thr = P.load_weights()
+    model, thr = P.load_weights(paf_weights or P.DEFAULT_WEIGHTS)
     res: dict = {"data": json.loads((Path(data_dir) / "manifest.json").read_text()).get("hash")}
     size = D.read_card().get("model_config", {}).get("image_size", 32)
     net, cats, rooms = train_classifier(train, size)
@@ -272,6 +279,7 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--out", default="vista_mani/data/models/imagination_measurements.json")
     p.add_argument("--sheet", default="docs/imagination_contact_sheet.png")
     p.add_argument("--docs", default="docs/models.md", help="model cards document to write")
+    p.add_argument("--paf-weights", default=None, help="default: the shipped filter")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-progress", action="store_true")
     return p
@@ -282,7 +290,9 @@ def cli(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
-    res = measure(args.data, args.work, args.out, args.sheet, progress=not args.no_progress)
+    res = measure(
+        args.data, args.work, args.out, args.sheet, not args.no_progress, args.paf_weights
+    )
     from vista_mani.agents.vista.model_cards import write_models_md
 
     write_models_md(args.docs, res)

@@ -91,9 +91,11 @@ def write_models_md(path: str | Path, res: dict) -> str:
             "",
             f"A diffusers `UNet2DConditionModel` in pixel space, {mc['image_size']}x{mc['image_size']} "
             f"RGB, channels {mc['block_out_channels']}, cross-attention on MiniLM (all-MiniLM-L6-v2) "
-            "embeddings of the caption and of each of its phrases; epsilon objective, "
-            f"{mc['train_timesteps']} steps, `{mc['beta_schedule']}` betas; sampled with DDIM "
-            "(20 steps) and classifier-free guidance 3.0 (10 % caption dropout in training). "
+            "embeddings of the caption and of each of its phrases; trained to predict "
+            f"`{mc.get('prediction_type', 'epsilon')}` (the clean image when `sample`) over "
+            f"{mc['train_timesteps']} noise levels, `{mc['beta_schedule']}` betas; sampled with DDIM "
+            "(20 steps) and classifier-free guidance 3.0, both fixed before training and not tuned "
+            "(10 % caption dropout in training). "
             "Inpainting uses the same model RePaint-style (known pixels re-imposed at every step). "
             "The masked region is `diffusion.inpaint_mask`: columns 25-75 % and rows 30-90 % of the "
             "view, the region straight ahead.",
