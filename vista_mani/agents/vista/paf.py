@@ -128,10 +128,19 @@ class _Up(nn.Module):
 
 
 def loss_fn(logits: torch.Tensor, target: torch.Tensor, dice_weight: float = 1.0) -> torch.Tensor:
-    """Binary cross-entropy + soft Dice (per image, smoothed so empty masks push the map to 0)."""
+    """Binary cross-entropy over every image + soft Dice over the images whose target is not empty.
+
+    Why Dice only there: a per-image Dice on an empty target is minimised by driving the whole map
+    to 0, and with a third of the observations goal-free and goals a few pixels large that pull
+    collapsed the filter to an all-zero map in the first training run. BCE alone still penalises
+    every false alarm on the goal-free views."""
     bce = F.binary_cross_entropy_with_logits(logits, target)
     p = torch.sigmoid(logits).flatten(1)
     t = target.flatten(1)
+    pos = t.sum(1) > 0
+    if not bool(pos.any()):
+        return bce
+    p, t = p[pos], t[pos]
     dice = 1 - (2 * (p * t).sum(1) + 1.0) / (p.sum(1) + t.sum(1) + 1.0)
     return bce + dice_weight * dice.mean()
 
