@@ -162,6 +162,7 @@ class EpisodeVideo:
     """
 
     def __init__(self, path: str | os.PathLike, episode: dict, topdown: Any | None, fps: int = 8):
+        self._shape: tuple[int, ...] | None = None
         self.path = Path(path)
         self.episode = episode
         self.topdown = topdown
@@ -186,6 +187,13 @@ class EpisodeVideo:
             self._painter = MapPainter(self.topdown, view.shape[0], self.episode)
         map_img = self._painter.draw(pose) if self._painter is not None else None
         frame = compose_frame(view, map_img, caption, panels, lines)
+        if self._shape is None:
+            self._shape = frame.shape
+        elif frame.shape != self._shape:  # ffmpeg needs one size: pad or crop to the first frame
+            fixed = np.zeros(self._shape, np.uint8)
+            h, w = min(frame.shape[0], self._shape[0]), min(frame.shape[1], self._shape[1])
+            fixed[:h, :w] = frame[:h, :w]
+            frame = fixed
         if self._writer is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = imageio.get_writer(

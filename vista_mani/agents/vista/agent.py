@@ -242,6 +242,7 @@ class VistaPolicy(CowPolicy):
         ]
         if r.get("reasoning"):
             lines += [ln for ln in r["reasoning"].splitlines()]
+        lines = (lines + [""] * 7)[:7]  # a fixed layout, so every video frame has one size
         return panels, lines
 
     def act(self, observation: dict) -> int:
