@@ -139,6 +139,22 @@ def nearest_view_rate(model, generated: np.ndarray, real: np.ndarray, seed: int 
     return float((own > oth).mean())
 
 
+def per_image_iou(prob: np.ndarray, true: np.ndarray, thr: float) -> np.ndarray:
+    pred = (prob >= thr).reshape(len(true), -1)
+    t = true.reshape(len(true), -1)
+    pos = t.any(1)
+    inter, union = (pred & t).sum(1), (pred | t).sum(1)
+    return (inter / np.maximum(union, 1))[pos]
+
+
+def paired_gain_ci(p_full, p_blank, true, thr: float, n: int = 2000, seed: int = 0) -> list[float]:
+    """95 % paired-bootstrap interval of mean IoU(full) - mean IoU(observation only)."""
+    d = per_image_iou(p_full, true, thr) - per_image_iou(p_blank, true, thr)
+    rng = np.random.default_rng(seed)
+    means = d[rng.integers(0, len(d), (n, len(d)))].mean(1)
+    return [float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))]
+
+
 # ----------------------------------------------------------------------------- speed
 def speed(imaginer, model, obs: np.ndarray, caption: str, repeats: int = 3) -> dict:
     import torch
@@ -260,12 +276,13 @@ def measure(
             res["speed"] = speed(im, model, val["obs_rgb"][0], val["goal_caption"][0])
     idx = np.arange(len(val["obs_rgb"]))
     true = PT.targets(val, idx, model.cfg.out_size)
+    p_full = PT.predict(model, val, d_imag, idx)
+    p_blank = PT.predict(model, val, d_imag, idx, blank=True)
     res["filter"] = {
         "threshold": thr,
-        "full": PT.mask_metrics(PT.predict(model, val, d_imag, idx), true, thr),
-        "observation_only": PT.mask_metrics(
-            PT.predict(model, val, d_imag, idx, blank=True), true, thr
-        ),
+        "full": PT.mask_metrics(p_full, true, thr),
+        "observation_only": PT.mask_metrics(p_blank, true, thr),
+        "iou_gain_ci95": paired_gain_ci(p_full, p_blank, true, thr),
     }
     res["contact_sheet_observations"] = contact_sheet(Path(sheet), val, d_imag, model, thr)
     Path(out_json).parent.mkdir(parents=True, exist_ok=True)

@@ -126,7 +126,7 @@ def write_models_md(path: str | Path, res: dict) -> str:
             r = res.get(b)
             if r:
                 L.append(
-                    f"| `{b}` from val captions | {_pct(r['category_accuracy'])} | "
+                    f"| `{b}` from val captions{' (retrieved TRAIN views: in the classifier training distribution)' if b == 'retrieval' else ''} | {_pct(r['category_accuracy'])} | "
                     f"{_pct(r['room_accuracy'])} | {_pct(r['nearest_view_rate'])} |"
                 )
         n = res["real_val_views"]
@@ -179,14 +179,22 @@ def write_models_md(path: str | Path, res: dict) -> str:
             "",
         ]
         gain = fu["iou"] - ob["iou"]
-        verdict = (
-            f"Here imagination helps alignment: +{gain:.3f} IoU over the observation-only variant."
-            if gain > 0.01
-            else f"Here imagination does not measurably help alignment (IoU difference {gain:+.3f}). "
-            "Without the imagined inputs the filter has no information about the goal, so what it "
-            "marks is whatever goal-like object is salient; the imagined images carry the goal only "
-            "as far as the small imaginer renders it recognisably (see the scores above)."
-        )
+        lo, hi = res["filter"]["iou_gain_ci95"]
+        ci = f"{gain:+.4f} IoU, 95 % paired-bootstrap interval [{lo:+.4f}, {hi:+.4f}]"
+        if lo > 0:
+            verdict = (
+                f"Here imagination helps alignment, a little: {ci} over the observation-only variant "
+                "(the same network with the imagined inputs blanked)."
+            )
+        elif hi < 0:
+            verdict = f"Here imagination hurts alignment: {ci}."
+        else:
+            verdict = (
+                f"Here imagination does not measurably help alignment ({ci}). Without the imagined "
+                "inputs the filter has no information about the goal, so it marks whatever "
+                "goal-like object is salient; the imagined images carry the goal only as far as the "
+                "small imaginer renders it recognisably (see the scores above)."
+            )
         L += [verdict, "", "![contact sheet](imagination_contact_sheet.png)", ""]
     if loc:
         v = loc.get("val", {})
