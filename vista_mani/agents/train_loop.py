@@ -21,6 +21,19 @@ from typing import Any
 import numpy as np
 
 
+def start_run(cfg: Any) -> tuple[np.random.Generator, Path]:
+    """Threads, torch seed, the numpy RNG and the work folder, in this order (the order is part of
+    what makes a run reproducible)."""
+    import torch
+
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    work = Path(cfg.work)
+    work.mkdir(parents=True, exist_ok=True)
+    return rng, work
+
+
 class TrainLoop:
     def __init__(
         self,

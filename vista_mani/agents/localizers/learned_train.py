@@ -309,11 +309,9 @@ def _vocabulary() -> list[str]:
 
 def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict:
     """Train, tune the threshold on the held-out train apartments, evaluate on val, ship the weights."""
-    torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
-    work = Path(cfg.work)
-    work.mkdir(parents=True, exist_ok=True)
+    from vista_mani.agents.train_loop import start_run
+
+    rng, work = start_run(cfg)
     data_dir = Path(cfg.data)
     manifest = json.loads((data_dir / "manifest.json").read_text())
     raw = ld.load_data(data_dir / "train.npz")

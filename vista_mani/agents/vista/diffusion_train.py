@@ -106,13 +106,10 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     """Train, keep the best held-out step, write the weights and the card; returns the card."""
     import torch
 
+    from vista_mani.agents.train_loop import start_run
     from vista_mani.eval.imagination_data import load
 
-    torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
-    work = Path(cfg.work)
-    work.mkdir(parents=True, exist_ok=True)
+    rng, work = start_run(cfg)
     data = load(Path(cfg.data) / "train.npz")
     manifest = json.loads((Path(cfg.data) / "manifest.json").read_text())
     captions = data["goal_caption"].tolist()

@@ -224,14 +224,11 @@ def holdout_split(data, every: int) -> tuple[np.ndarray, np.ndarray]:
 def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict:
     import torch
 
+    from vista_mani.agents.train_loop import start_run
     from vista_mani.agents.vista.imagination import make_imaginer
     from vista_mani.eval.imagination_data import load
 
-    torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
-    work = Path(cfg.work)
-    work.mkdir(parents=True, exist_ok=True)
+    rng, work = start_run(cfg)
     data = load(Path(cfg.data) / "train.npz")
     manifest = json.loads((Path(cfg.data) / "manifest.json").read_text())
     imaginer = make_imaginer(cfg.imagination)
