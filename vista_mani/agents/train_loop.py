@@ -34,6 +34,17 @@ def start_run(cfg: Any) -> tuple[np.random.Generator, Path]:
     return rng, work
 
 
+def replay_command(subcommand: str, card: dict) -> str:
+    """The command that reproduces a model card's weights: its schedule, its thread count, no wall
+    clock, and ``--stop-at`` when the original run was cut by its time limit."""
+    tc = card["train_config"]
+    stop = f" --stop-at {card['steps']}" if "time limit" in str(card.get("stop")) else ""
+    return (
+        f"vista-mani train {subcommand} --steps {tc['steps']} --threads {tc['threads']} "
+        f"--time-limit-min 0{stop}"
+    )
+
+
 class TrainLoop:
     def __init__(
         self,

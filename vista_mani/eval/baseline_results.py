@@ -253,17 +253,16 @@ def _learned_card() -> list[str]:
     if neg:
         L += ["", f"Absent-object queries that still mark >= 10 pixels: {100 * neg['fpr']:.1f} % "
               f"(n = {neg['n']})."]  # fmt: skip
-    tc = card.get("train_config") or {}
-    if tc:
-        stop = f" --stop-at {card['steps']}" if "time limit" in str(card.get("stop")) else ""
+    if card.get("train_config"):
+        from vista_mani.agents.train_loop import replay_command
+
         L += [
             "",
             "Reproduce the shipped weights (`vista-mani data localizer` first; training is "
             "deterministic for a seed and thread count, and this command replays the time-limited "
             "run with the same schedule):",
             "",
-            f"    vista-mani train localizer --steps {tc.get('steps')} --threads {tc.get('threads')} "
-            f"--time-limit-min 0{stop}",
+            f"    {replay_command('localizer', card)}",
         ]
     return L + [""]
 

@@ -40,6 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vista_mani.agents.localizers.learned_data import sha256
+
 DEFAULT_OUT = "runs/imagination_data"
 SPLITS = ("train", "val")
 GOAL_MIN_PIXELS = 100
@@ -352,14 +354,6 @@ def counts(data: dict[str, np.ndarray]) -> dict:
     }
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def generate(cfg: ImagineDataConfig, splits=SPLITS, progress: bool = True) -> dict:
     """Render the splits, write ``<out>/<split>.npz`` and update ``<out>/manifest.json``."""
     out = Path(cfg.out)
@@ -381,7 +375,7 @@ def generate(cfg: ImagineDataConfig, splits=SPLITS, progress: bool = True) -> di
             **counts(data),
             "file": path.name,
             "bytes": path.stat().st_size,
-            "sha256": _sha256(path),
+            "sha256": sha256(path),
             "seconds": round(time.time() - t0, 1),
             "scene_ids": sorted(set(data["goal_scene"].tolist())),
         }

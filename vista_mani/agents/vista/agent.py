@@ -34,14 +34,12 @@ from typing import Any
 
 import numpy as np
 
-from vista_mani.agents.api import PolicyOptionError, TaskSpec
+from vista_mani.agents.api import ACTION_NAMES, PolicyOptionError, TaskSpec
 from vista_mani.agents.cow import CowPolicy
 from vista_mani.agents.frontier import Frontier, FrontierContext
 from vista_mani.agents.localizers.base import Localizer, make_localizer
 from vista_mani.agents.registry import register_policy
 from vista_mani.agents.vista.reasoning import Candidate, ReasonerError, ReasoningInput
-
-ACTION_NAMES = ("MoveAhead", "RotateLeft", "RotateRight", "LookUp", "LookDown", "Stop")
 
 
 def make_reasoner(name: str, **options: Any):
@@ -161,8 +159,6 @@ class VistaPolicy(CowPolicy):
         self.inpaint_every = int(inpaint_every)
         self.seed = int(seed)
         self.localizer = VistaPerception(self)
-        if threshold is None:
-            self.threshold = self.localizer.threshold
         opts: dict[str, Any] = {}
         if reasoner == "hf":
             if not reasoner_path:

@@ -299,12 +299,9 @@ class DiffusionImaginer(Imaginer):
         x = sample(
             self.unet, self.cfg, ctx, valid, seeds, self.steps, self.guidance, known, 1 - m_small
         )
-        up = F.interpolate(x, size=(H, W), mode="bilinear", align_corners=False)
-        full = to_unit(obs, H) if H == W else torch.from_numpy(obs).permute(0, 3, 1, 2) / 127.5 - 1
-        out = m_full * up + (1 - m_full) * full
-        res = to_uint8(out)
+        res = to_uint8(F.interpolate(x, size=(H, W), mode="bilinear", align_corners=False))
         keep = ~np.asarray(masks, bool)
-        res[keep] = obs[keep]  # exact, not round-tripped through floats
+        res[keep] = obs[keep]  # the unmasked pixels stay exact
         return res
 
     def inpaint(

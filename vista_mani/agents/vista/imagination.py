@@ -54,6 +54,18 @@ class Imaginer:
         """(H, W, 3) uint8: ``observation`` with the pixels where ``mask`` is true redrawn."""
         raise NotImplementedError
 
+    def inpaint_many(
+        self, observations: np.ndarray, masks: np.ndarray, captions: list[str], seeds: list[int]
+    ) -> np.ndarray:
+        """Batched :meth:`inpaint` for same-shaped observations; backends override it when
+        batching is cheaper."""
+        return np.stack(
+            [
+                self.inpaint(o, m, c, s)
+                for o, m, c, s in zip(observations, masks, captions, seeds, strict=True)
+            ]
+        )
+
     def describe(self) -> dict[str, Any]:
         """What the results record about this backend (name, weights, settings)."""
         return {"backend": self.name, "size": self.size}

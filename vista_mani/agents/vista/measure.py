@@ -75,8 +75,8 @@ def train_classifier(train, size: int, seed: int = 0, epochs: int = 25):
     n = len(x)
     for _ in range(epochs):
         net.train()
-        for s in range(0, n, 64):
-            idx = rng.permutation(n)[:64] if s else rng.permutation(n)[:64]
+        for _batch in range(0, n, 64):  # a random batch of 64 per step, ceil(n / 64) steps
+            idx = rng.permutation(n)[:64]
             xb = x[idx].clone()
             flip = torch.from_numpy(rng.random(len(idx)) < 0.5)
             xb[flip] = xb[flip].flip(-1)

@@ -61,20 +61,9 @@ def write_models_md(path: str | Path, res: dict) -> str:
         "```bash",
         "vista-mani data imagine --workers 2          # runs/imagination_data (train + val)",
     ]
-    if dif:
-        tc = dif["train_config"]
-        stop = f" --stop-at {dif['steps']}" if "time limit" in dif["stop"] else ""
-        L.append(
-            f"vista-mani train imagination --steps {tc['steps']} --threads {tc['threads']} "
-            f"--time-limit-min 0{stop}"
-        )
-    if paf:
-        tc = paf["train_config"]
-        stop = f" --stop-at {paf['steps']}" if "time limit" in paf["stop"] else ""
-        L.append(
-            f"vista-mani train paf --steps {tc['steps']} --threads {tc['threads']} "
-            f"--time-limit-min 0{stop}"
-        )
+    from vista_mani.agents.train_loop import replay_command
+
+    L += [replay_command(name, c) for name, c in (("imagination", dif), ("paf", paf)) if c]
     L += [
         "vista-mani results imagination               # this page, the contact sheet",
         "```",

@@ -16,7 +16,6 @@ variant blanks both imagined inputs (zeros); training blanks them with probabili
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -187,8 +186,3 @@ def load_weights(path: str | Path = DEFAULT_WEIGHTS) -> tuple[PerceptualAlignmen
     )
     model.eval()
     return model, float(blob["threshold"])
-
-
-def read_card(weights: str | Path = DEFAULT_WEIGHTS) -> dict:
-    p = Path(weights).with_suffix(".json")
-    return json.loads(p.read_text()) if p.is_file() else {}

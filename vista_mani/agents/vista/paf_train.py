@@ -93,15 +93,7 @@ def imagined_inputs(
         sl = slice(s, s + batch)
         gc = [caps[g] for g in data["obs_goal"][sl]]
         seeds = [caption_seed(c) + 1 for c in gc]
-        if hasattr(imaginer, "inpaint_many"):
-            inp[sl] = imaginer.inpaint_many(obs[sl], np.repeat(m[None], len(gc), 0), gc, seeds)
-        else:
-            inp[sl] = np.stack(
-                [
-                    imaginer.inpaint(o, m, c, sd_)
-                    for o, c, sd_ in zip(obs[sl], gc, seeds, strict=True)
-                ]
-            )
+        inp[sl] = imaginer.inpaint_many(obs[sl], np.repeat(m[None], len(gc), 0), gc, seeds)
         bar.update(len(gc))
     bar.close()
     t_inpaint = (time.time() - t0) / max(1, len(obs))
