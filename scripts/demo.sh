@@ -1,21 +1,29 @@
 #!/usr/bin/env bash
-# The README's main job: set-up (idempotent), then a real evaluation of the baselines on the val split
-# of VistaObjectNav-v1 (cow preset), ending in runs/demo/report.md (results table) beside per-run files.
+# The README's main job: set-up (idempotent), then a real evaluation of the VISTA agent with its
+# embedded defaults (shipped imaginer, alignment filter, localizer, calibrated scheduler, rules
+# reasoner) beside the CoW baseline with the same learned localizer and the privileged oracle, on the
+# first EPISODES val episodes of VistaObjectNav-v1 (cow preset). Ends in runs/demo/report.md (results
+# table) beside per-run files; VISTA's per-step traces are in runs/demo/vista/traces/.
 # Budget: about 15 minutes on a 2-core CPU machine. Override the size with EPISODES=N WORKERS=W.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 bash scripts/setup.sh
-EPISODES="${EPISODES:-120}"
+EPISODES="${EPISODES:-24}"
 WORKERS="${WORKERS:-2}"
 OUT="${OUT:-runs/demo}"
 VM=.venv/bin/vista-mani
 $VM datasets verify
-for AGENT in oracle forward random; do
-  $VM eval --env VistaObjectNav-v1 --split val --preset cow --agent "$AGENT" \
-    --episodes "$EPISODES" --workers "$WORKERS" --seed 0 --out "$OUT/$AGENT" --resume
-done
-$VM report "$OUT/oracle" "$OUT/forward" "$OUT/random" --out "$OUT/report.md"
+run() {  # NAME AGENT [--agent-opt K=V ...]
+  local name="$1" agent="$2"
+  shift 2
+  $VM eval --env VistaObjectNav-v1 --split val --preset cow --agent "$agent" "$@" \
+    --episodes "$EPISODES" --workers "$WORKERS" --seed 0 --out "$OUT/$name" --resume
+}
+run vista vista
+run cow_learned cow --agent-opt localizer=learned --agent-opt threshold=0.9
+run oracle oracle
+$VM report "$OUT/vista" "$OUT/cow_learned" "$OUT/oracle" --out "$OUT/report.md"
 echo
 cat "$OUT/report.md"
 echo

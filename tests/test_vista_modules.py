@@ -111,6 +111,24 @@ def test_paf_shapes_loss_and_roundtrip(tmp_path):
         P.load_weights(tmp_path / "missing.pt")
 
 
+def test_paf_cached_imagined_features_match_the_full_forward():
+    """The agent encodes I_SD / I_inpaint once per refresh; the map and embeddings must not change."""
+    torch.manual_seed(1)
+    m = P.PerceptualAlignmentFilter().eval()
+    o, sd, inp = torch.rand(3, 1, 3, 112, 112)
+    with torch.no_grad():
+        full, e_o, e_sd = m(o, sd, inp, return_embeddings=True)
+        feat = m.encode_imagined(sd, inp)
+        cached, c_o, c_sd = m(o, return_embeddings=True, imagined_features=feat)
+        blank = m.encode_imagined(torch.zeros_like(sd), torch.zeros_like(inp))
+        other = m(o, imagined_features=blank)
+    assert torch.allclose(full, cached, atol=1e-5)
+    assert torch.allclose(e_o, c_o, atol=1e-6) and torch.allclose(e_sd, c_sd, atol=1e-6)
+    assert not torch.allclose(full, other, atol=1e-3)  # the features are really used
+    with pytest.raises(ValueError, match="imagined_features"):
+        m(o)
+
+
 def test_paf_loss_prefers_the_right_mask():
     t = torch.zeros(1, 1, 8, 8)
     t[..., 2:5, 2:5] = 1

@@ -189,7 +189,9 @@ DATA_COMMANDS: dict[str, tuple[str, str, str, str]] = {
 }  # fmt: skip
 RESULTS_COMMANDS: dict[str, tuple[str, str, str, str]] = {
     "baselines": ("vista_mani.eval.baseline_results", "add_arguments", "cli",
-                  "evaluate the baselines on val ObjectNav and the Pasture splits; write docs/results.md"),
+                  "evaluate the baselines on val ObjectNav and the Pasture splits; write docs/baselines.md"),
+    "vista": ("vista_mani.eval.vista_results", "add_arguments", "cli",
+              "evaluate VISTA, its ablations and the baselines on the three tasks; write docs/results.md"),
     "localizer": ("vista_mani.agents.localizers.learned_train", "add_evaluate_arguments",
                   "evaluate_cli", "mask IoU of the learned localizer on the val frames"),
     "imagination": ("vista_mani.agents.vista.measure", "add_arguments", "cli",
@@ -204,6 +206,8 @@ TRAIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
             "train the Perceptual Alignment Filter (shipped weights)"),
     "ais": ("vista_mani.agents.vista.ais_calibrate", "add_arguments", "cli",
             "calibrate the VISTA scheduler's thresholds on train episodes"),
+    "reasoner": ("vista_mani.eval.reasoner_traces", "add_arguments", "cli",
+                 "expert-labelled reasoning traces from train runs; LoRA fine-tune of the hf reasoner"),
 }  # fmt: skip
 
 

@@ -1,7 +1,7 @@
-"""Evaluate the baselines on val ObjectNav and the Pasture-style splits and write ``docs/results.md``.
+"""Evaluate the baselines on val ObjectNav and the Pasture-style splits and write ``docs/baselines.md``.
 
 ``vista-mani results baselines [--objectnav-episodes N] [--lang-episodes M] [--workers 2]
-[--clip-path DIR] [--owl-path DIR] [--out docs/results.md] [--runs runs/results]``
+[--clip-path DIR] [--owl-path DIR] [--out docs/baselines.md] [--runs runs/results]``
 
 Every (agent, split) pair is one ordinary evaluation run under ``RUNS/<agent-slug>/<split>`` (resumable:
 re-running the command only evaluates what is missing), and the document is built from those runs'
@@ -276,7 +276,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--runs", default="runs/results", help="run directories")
-    p.add_argument("--out", default="docs/results.md")
+    p.add_argument("--out", default="docs/baselines.md")
     p.add_argument("--clip-path", default=None, help="local CLIP checkpoint (save_pretrained dir)")
     p.add_argument("--owl-path", default=None, help="local OWL-ViT checkpoint")
     p.add_argument("--only", nargs="+", default=None, help="run only these agent slugs")

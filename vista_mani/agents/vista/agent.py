@@ -8,9 +8,13 @@ Per step (all from the agent's own sensors; nothing privileged):
    poses that revisit an earlier spot, plus blocked moves) and the visual-semantic similarity ``s_t``
    (cosine of the filter encoder's embeddings of I_SD and O_t): **static** iff ``u_t < tau_u`` and
    ``s_t > tau_s``, else **dynamic**. ``ais=false`` is always dynamic.
-2. **Imagination**: the caption (static: goal text + train-caption priors; dynamic: + the furniture in
-   view) is imagined once per caption (I_SD, cached) and the current view is inpainted (I_inpaint,
-   refreshed when the caption changes and every ``inpaint_every`` steps).
+2. **Imagination** is refreshed every ``inpaint_every`` steps (the *refresh* steps) and whenever
+   the AIS switches to dynamic mode. Static mode imagines from the instruction alone: the caption is
+   the goal text + train-caption priors (fixed per episode), so I_SD is computed once. Dynamic mode
+   re-captions from the current view on each refresh (goal + the furniture in view). I_SD is cached
+   per caption; the current view is inpainted (I_inpaint) on each refresh. Why a refresh period:
+   one diffusion call costs ~0.3 s on a CPU core (``imagine_steps`` DDIM steps), so redrawing on
+   every step would cap the agent at ~1.5 decisions/s.
 3. **Alignment**: the filter gives A_t over the view. The goal evidence the planner acts on is the
    learned text localizer's map L_t *verified* by A_t: pixels outside the (dilated) filter mask are
    halved, so only pixels both support reach the localizer's threshold (``filter=false``: L_t alone).
@@ -30,6 +34,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
@@ -110,7 +115,8 @@ class VistaPolicy(CowPolicy):
     Options: ``imagination``, ``filter``, ``ais``, ``cot`` (ablations, default true);
     ``reasoner`` (``rules`` / ``hf`` / ``openai``) with ``reasoner_path``, ``reasoner_lora``,
     ``reasoner_url``, ``reasoner_model``; ``imagination_backend`` (``diffusion`` / ``retrieval`` /
-    ``sd15``) with ``imagination_path``; ``tau_u``, ``tau_s`` (AIS thresholds, calibrated on train
+    ``sd15``) with ``imagination_path`` and ``imagine_steps`` (DDIM steps of the diffusion backend,
+    default 8; the models page measures 20); ``tau_u``, ``tau_s`` (AIS thresholds, calibrated on train
     episodes), ``inpaint_every``, ``paf_weights``, ``threshold`` (the evidence threshold, default: the
     learned localizer's), ``commonsense`` (ESC-style evidence as a reasoner cue), ``seed``.
     """
@@ -130,7 +136,8 @@ class VistaPolicy(CowPolicy):
         imagination_path: str | None = None,
         tau_u: float | None = None,
         tau_s: float | None = None,
-        inpaint_every: int = 4,
+        inpaint_every: int = 8,
+        imagine_steps: int = 8,
         paf_weights: str | None = None,
         threshold: float | None = 0.9,
         commonsense: bool = True,
@@ -149,6 +156,8 @@ class VistaPolicy(CowPolicy):
         )
         if inpaint_every < 1:
             raise PolicyOptionError(f"option inpaint_every={inpaint_every}: must be >= 1")
+        if imagine_steps < 1:
+            raise PolicyOptionError(f"option imagine_steps={imagine_steps}: must be >= 1")
         self.use_imagination, self.use_filter = bool(imagination), bool(filter)
         self.use_ais, self.use_cot = bool(ais), bool(cot)
         from vista_mani.agents.vista.ais_calibrate import load_thresholds
@@ -182,8 +191,10 @@ class VistaPolicy(CowPolicy):
             from vista_mani.agents.vista.imagination import make_imaginer
 
             iopts = {"path": imagination_path} if imagination_path else {}
-            if imagination_backend == "diffusion" and imagination_path:
-                iopts = {"weights": imagination_path}
+            if imagination_backend == "diffusion":
+                iopts = {"steps": int(imagine_steps)}
+                if imagination_path:
+                    iopts["weights"] = imagination_path
             self.imaginer = make_imaginer(imagination_backend, **iopts)
             self.captioner = TemplateCaptioner(localizer=self.localizer.text)
         self.commonsense_cue = None
@@ -202,16 +213,24 @@ class VistaPolicy(CowPolicy):
     def reset(self, task: TaskSpec) -> None:
         super().reset(task)
         self.category = task.target_category if task.task != "r2r" else None
+        # the reasoner sees the whole instruction; perception searches for self.goal (for R2R the
+        # grounded goal landmark, :func:`vista_mani.agents.localizers.base.goal_text`)
+        self.instruction = task.instruction or self.goal
         if self.commonsense_cue is not None:
             self.commonsense_cue.reset(self.goal, task)
         self._sd_cache: dict[str, np.ndarray] = {}
         self._inpaint: np.ndarray | None = None
-        self._inpaint_caption = ""
+        self._feat = None  # the filter's encoding of (I_SD, I_inpaint), reused until they change
+        self._feat_key: tuple | None = None
+        self._inpaint_count = 0
         self._u, self._s = 1.0, 0.0
         self._entropy = 1.0
         self._mode = "dynamic"
         self._caption = ""
         self._amap: np.ndarray | None = None
+        self._L: np.ndarray | None = None
+        self._reasoning_input: ReasoningInput | None = None
+        self._candidates_xy: list[tuple[float, float]] = []
         self._reasoning = None
         self._chosen_xy: tuple[float, float] | None = None
         self._poses: list[tuple[float, float]] = []
@@ -245,6 +264,7 @@ class VistaPolicy(CowPolicy):
         t0 = time.perf_counter()
         self._lat = {}
         self._reasoning = None
+        self._reasoning_input = None
         action = super().act(observation)
         total = time.perf_counter() - t0
         r = self._reasoning
@@ -260,6 +280,10 @@ class VistaPolicy(CowPolicy):
                 "reasoning": r.text if r else None,
                 "choice": r.choice if r else None,
                 "probs": {k: round(v, 4) for k, v in r.probs.items()} if r else None,
+                # the reasoner's full input and the candidates' map positions (world x, y): what
+                # `vista-mani train reasoner` labels with expert choices
+                "reasoning_input": asdict(self._reasoning_input) if r else None,
+                "candidates_xy": self._candidates_xy if r else None,
                 "action": ACTION_NAMES[action] if 0 <= action < len(ACTION_NAMES) else action,
                 "latency_ms": {
                     k: round(1000 * v, 2) for k, v in {**self._lat, "total": total}.items()
@@ -295,6 +319,7 @@ class VistaPolicy(CowPolicy):
 
         pose = self.tracker.pose
         L = self._timed("localizer", self.localizer.text.relevance, obs)
+        self._L = L
         rgb = np.asarray(obs["rgb"])
         if rgb.dtype != np.uint8:
             rgb = np.clip(rgb * (255 if rgb.max() <= 1.0 else 1), 0, 255).astype(np.uint8)
@@ -302,6 +327,7 @@ class VistaPolicy(CowPolicy):
         if self.commonsense_cue is not None:
             self._timed("commonsense", self.commonsense_cue.observe, obs, pose, self.map)
         # 1. AIS (from the previous step's u and s)
+        self._prev_mode = self._mode
         self._u = 0.5 * self._entropy + 0.5 * self._deviation(pose)
         if not self.use_imagination:
             self._mode = "none"
@@ -319,36 +345,43 @@ class VistaPolicy(CowPolicy):
         # 2. imagination
         if self.use_imagination:
             goal = self.goal
+            refresh = (
+                self._inpaint is None
+                or self.t % self.inpaint_every == 0
+                or (self._mode == "dynamic" and self._prev_mode != "dynamic")
+            )
             if self._mode == "static":
                 cap = self.captioner.static(goal, self.category)
-            else:
+            elif refresh or not self._caption:
                 cap = self._timed("caption", self.captioner.dynamic, goal, rgb, self.category)
+            else:
+                cap = self._caption  # dynamic between refreshes: keep the last view's caption
             self._caption = cap
             if cap not in self._sd_cache:
                 self._sd_cache[cap] = self._timed(
                     "imagine", self.imaginer.imagine, cap, caption_seed(cap) ^ self.seed
                 )
             sd_img = self._sd_cache[cap]
-            if (
-                self._inpaint is None
-                or cap != self._inpaint_caption
-                or self.t % self.inpaint_every == 0
-            ):
+            if refresh:
                 small = (o[0].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
                 self._inpaint = self._timed(
                     "inpaint", self.imaginer.inpaint, small, inpaint_mask((S, S)), cap,
                     caption_seed(cap) + 1,
                 )  # fmt: skip
-                self._inpaint_caption = cap
-            sd = P.to_input(sd_img[None], S)
-            inp = P.to_input(self._inpaint[None], S)
-        else:
-            sd = torch.zeros_like(o)
-            inp = torch.zeros_like(o)
+                self._inpaint_count += 1
+            key = (cap, self._inpaint_count)
+            if key != self._feat_key:  # re-encode the imagined inputs only when they change
+                self._feat = self._timed(
+                    "filter_encode", self._encode_imagined,
+                    P.to_input(sd_img[None], S), P.to_input(self._inpaint[None], S),
+                )  # fmt: skip
+                self._feat_key = key
+        elif self._feat is None:
+            self._feat = self._encode_imagined(torch.zeros_like(o), torch.zeros_like(o))
         # 3. alignment
         t0 = time.perf_counter()
         with torch.no_grad():
-            logits, e_obs, e_sd = self.paf(o, sd, inp, return_embeddings=True)
+            logits, e_obs, e_sd = self.paf(o, return_embeddings=True, imagined_features=self._feat)
             if self.use_imagination:
                 self._s = float((e_obs[0] * e_sd[0]).sum())
             a = torch.nn.functional.interpolate(
@@ -365,6 +398,12 @@ class VistaPolicy(CowPolicy):
         support = ndimage.binary_dilation(amap >= self.paf_threshold, iterations=8)
         return np.where(support, L, 0.5 * L).astype(np.float32)
 
+    def _encode_imagined(self, sd, inp):
+        import torch
+
+        with torch.no_grad():
+            return self.paf.encode_imagined(sd, inp)
+
     # ------------------------------------------------------------------ reasoning
     def _reason(self, frontiers: Sequence[Frontier], ctx: FrontierContext) -> list[float]:
         t0 = time.perf_counter()
@@ -373,6 +412,7 @@ class VistaPolicy(CowPolicy):
         amap = self._amap if self._amap is not None else np.zeros((1, 1), np.float32)
         for k, f in zip(keys, frontiers[:4], strict=False):
             att = direction_mass(amap, f.bearing_deg)
+            ev = direction_mass(self._L, f.bearing_deg) if self._L is not None else 0.0
             cs = self.commonsense_cue.semantic_score(f.centroid_xy) if self.commonsense_cue else 0.0
             prev = 0.0
             if self._chosen_xy is not None:
@@ -380,7 +420,8 @@ class VistaPolicy(CowPolicy):
             side = "ahead" if abs(f.bearing_deg) < 30 else "left" if f.bearing_deg > 0 else "right"
             desc = (
                 f"frontier {f.distance:.1f} m away, {side} ({f.bearing_deg:+.0f} deg), "
-                f"attention {att:.2f}, commonsense {cs:+.1f}" + (", current route" if prev else "")
+                f"attention {att:.2f}, text evidence {ev:.2f}, commonsense {cs:+.1f}"
+                + (", current route" if prev else "")
             )
             cands.append(
                 Candidate(
@@ -388,6 +429,7 @@ class VistaPolicy(CowPolicy):
                     desc,
                     (
                         ("attention", att),
+                        ("evidence", ev),
                         ("commonsense", cs),
                         ("distance_m", f.distance),
                         ("previous", prev),
@@ -395,7 +437,7 @@ class VistaPolicy(CowPolicy):
                 )
             )
         inp = ReasoningInput(
-            instruction=self.goal,
+            instruction=self.instruction,
             candidates=tuple(cands),
             attention=self._attention_text,
             map=f"{len(frontiers)} frontiers; step {self.t}",
@@ -405,6 +447,8 @@ class VistaPolicy(CowPolicy):
         )
         out = self.reasoner.reason(inp, cot=self.use_cot)
         self._reasoning = out
+        self._reasoning_input = inp
+        self._candidates_xy = [tuple(map(float, f.goal_xy)) for f in frontiers[: len(cands)]]
         self._entropy = out.entropy()
         i = keys.index(out.choice) if out.choice in keys[: len(cands)] else 0
         self._chosen_xy = frontiers[i].goal_xy

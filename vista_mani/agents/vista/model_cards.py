@@ -192,7 +192,7 @@ def write_models_md(path: str | Path, res: dict) -> str:
             "",
             f"FiLM-conditioned U-Net over MiniLM embeddings, {loc['parameters']:,} parameters, "
             f"threshold {loc['threshold']}; val IoU {_f(v.get('mean_iou'))}, absent-object false "
-            f"positives {_pct(v.get('negative', {}).get('fpr'))} %. Details: docs/results.md.",
+            f"positives {_pct(v.get('negative', {}).get('fpr'))} %. Details: docs/baselines.md.",
             "",
         ]
     L += [

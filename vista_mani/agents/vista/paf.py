@@ -74,19 +74,28 @@ class PerceptualAlignmentFilter(nn.Module):
     def forward(
         self,
         obs: torch.Tensor,
-        imagined: torch.Tensor,
-        inpainted: torch.Tensor,
+        imagined: torch.Tensor | None = None,
+        inpainted: torch.Tensor | None = None,
         return_embeddings: bool = False,
+        imagined_features: tuple[torch.Tensor, torch.Tensor] | None = None,
     ):
         """Inputs (B, 3, S, S) in [0, 1]; returns logits (B, 1, out_size, out_size), and with
         ``return_embeddings`` also the unit-norm encoder embeddings of O_t and I_SD (as :meth:`embed`,
-        without a second encoder pass)."""
+        without a second encoder pass). ``imagined_features`` (from :meth:`encode_imagined`) replaces
+        ``imagined`` and ``inpainted``: the agent re-encodes them only when the imagination changes."""
         B = obs.shape[0]
-        feats = self.encoder(normalize(torch.cat([obs, imagined, inpainted])))
-        f_obs = [f[:B] for f in feats]
-        last = feats[-1]
-        q = self.tokens(last[:B], 0)
-        kv = torch.cat([self.tokens(last[B : 2 * B], 1), self.tokens(last[2 * B :], 2)], dim=1)
+        if imagined_features is None:
+            if imagined is None or inpainted is None:
+                raise ValueError("PAF: give imagined and inpainted images, or imagined_features")
+            feats = self.encoder(normalize(torch.cat([obs, imagined, inpainted])))
+            f_obs = [f[:B] for f in feats]
+            last_sd, last_inp = feats[-1][B : 2 * B], feats[-1][2 * B :]
+        else:
+            f_obs = self.encoder(normalize(obs))
+            last_sd, last_inp = imagined_features
+        last = f_obs[-1]
+        q = self.tokens(last, 0)
+        kv = torch.cat([self.tokens(last_sd, 1), self.tokens(last_inp, 2)], dim=1)
         a, _ = self.attn(q, kv, kv, need_weights=False)
         h = self.norm1(q + a)
         h = self.norm2(h + self.ff(h))
@@ -100,16 +109,26 @@ class PerceptualAlignmentFilter(nn.Module):
                 logits, size=self.cfg.out_size, mode="bilinear", align_corners=False
             )
         if return_embeddings:
-            pooled = F.normalize(last.mean(dim=(2, 3)), dim=1)
-            return logits, pooled[:B], pooled[B : 2 * B]
+            return logits, _pool(last), _pool(last_sd)
         return logits
+
+    def encode_imagined(
+        self, imagined: torch.Tensor, inpainted: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Last-stage encoder features of I_SD and I_inpaint, for ``forward(imagined_features=...)``."""
+        B = imagined.shape[0]
+        last = self.encoder(normalize(torch.cat([imagined, inpainted])))[-1]
+        return last[:B], last[B:]
 
     @torch.no_grad()
     def embed(self, images: torch.Tensor) -> torch.Tensor:
         """(B, C) unit-norm global embeddings from the shared encoder (the scheduler's s_t and the
         imagination measurements use their cosine)."""
-        f = self.encoder(normalize(images))[-1].mean(dim=(2, 3))
-        return F.normalize(f, dim=1)
+        return _pool(self.encoder(normalize(images))[-1])
+
+
+def _pool(feat: torch.Tensor) -> torch.Tensor:
+    return F.normalize(feat.mean(dim=(2, 3)), dim=1)
 
 
 class _Up(nn.Module):

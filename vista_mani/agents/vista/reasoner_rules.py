@@ -6,8 +6,13 @@ must beat on train-split validation before a fine-tuned LM is shipped. Score per
 consistency * previous``, where ``attention`` is how much of the alignment map A_t falls in that
 candidate's direction (0 when out of view), ``commonsense`` the ESC-style prior of what was seen near
 it, and ``previous`` 1 for the candidate continuing the last choice. The distribution is a softmax of
-the scores at ``temperature``; the choice is its argmax (ties: the earlier key). ``cot=False`` gives
-the same choice without the stage texts (the ablation measures only what the stages cost/add).
+the scores at ``temperature``; the choice is its argmax (ties: the earlier key).
+
+The stages change the decision, not only its text. *Perceptual verification* cross-checks the
+alignment map against the second, independent goal detector (the text localizer's ``evidence`` in
+the same direction): attention that the evidence does not corroborate (evidence below
+``verify_ratio`` x attention) counts only half. ``cot=False`` (the ablation) scores the raw cues
+directly, without that stage and without the trace text.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ class RulesReasoner(Reasoner):
         distance_weight: float = 0.25,
         consistency: float = 0.6,
         temperature: float = 0.5,
+        verify_ratio: float = 0.5,
     ):
         self.w = {
             "attention": float(attention_weight),
@@ -41,15 +47,27 @@ class RulesReasoner(Reasoner):
             "previous": float(consistency),
         }
         self.temperature = float(temperature)
+        self.verify_ratio = float(verify_ratio)
 
     def describe(self) -> dict:
-        return {"backend": self.name, **self.w, "temperature": self.temperature}
+        return {"backend": self.name, **self.w, "temperature": self.temperature,
+                "verify_ratio": self.verify_ratio}  # fmt: skip
 
-    def scores(self, inp: ReasoningInput) -> dict[str, float]:
-        return {c.key: sum(w * c.cue(k) for k, w in self.w.items()) for c in inp.candidates}
+    def verified(self, c) -> bool:
+        """Stage 2: does the text localizer's evidence corroborate this direction's attention?"""
+        return c.cue("evidence") >= self.verify_ratio * c.cue("attention")
+
+    def scores(self, inp: ReasoningInput, verify: bool = False) -> dict[str, float]:
+        out = {}
+        for c in inp.candidates:
+            cues = dict(c.cues)
+            if verify and not self.verified(c):
+                cues["attention"] = 0.5 * cues.get("attention", 0.0)
+            out[c.key] = sum(w * cues.get(k, 0.0) for k, w in self.w.items())
+        return out
 
     def reason(self, inp: ReasoningInput, cot: bool = True) -> ReasoningOutput:
-        sc = self.scores(inp)
+        sc = self.scores(inp, verify=cot)
         m = max(sc.values())
         ex = {k: math.exp((v - m) / self.temperature) for k, v in sc.items()}
         z = sum(ex.values())
@@ -65,9 +83,16 @@ class RulesReasoner(Reasoner):
                 if inp.caption
                 else f"the goal is '{inp.instruction}'"
             )
+            unverified = [c.key for c in inp.candidates if not self.verified(c)]
             trace[STAGES[1]] = (
                 f"{inp.attention or 'no attention summary'}; candidate {att.key} carries the most "
-                f"attention ({att.cue('attention'):.2f})"
+                f"attention ({att.cue('attention'):.2f}); "
+                + (
+                    f"the text detector does not confirm {', '.join(unverified)}, so I trust "
+                    "that attention half"
+                    if unverified
+                    else "the text detector confirms the attention everywhere"
+                )
             )
             why = []
             if best.cue("attention") > 0.05:
