@@ -27,7 +27,6 @@ Pipeline:
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import math
 import os
@@ -63,11 +62,9 @@ class TraceError(ValueError):
 
 # ----------------------------------------------------------------------------- small helpers
 def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    from vista_mani.agents.localizers.learned_data import sha256
+
+    return sha256(path)
 
 
 def _write_atomic(path: Path, text: str) -> None:
@@ -377,50 +374,17 @@ def train_full(examples: list[dict], base: str | Path, steps: int, lr: float, se
     Why: a random-init 64-wide LLaMA has no language to steer, so a LoRA adapter on its attention
     projections alone learns the answer format slowly; a short full pass first gives it one.
     """
-    import random
-
     import torch
-    from tqdm import tqdm
     from transformers import AutoModelForCausalLM, AutoTokenizer
 
-    from vista_mani.agents.vista.reasoner_hf import SYSTEM, encode_prompt, render_chat
+    from vista_mani.agents.vista.reasoner_hf import sft_train
 
     t0 = time.time()
     torch.manual_seed(seed)
     tok = AutoTokenizer.from_pretrained(str(base), local_files_only=True)
     model = AutoModelForCausalLM.from_pretrained(str(base), local_files_only=True)
     model.train()
-    seqs = []
-    for ex in examples:
-        p = encode_prompt(tok, render_chat(tok, SYSTEM, ex["prompt"]))
-        r = list(tok(ex["response"], add_special_tokens=False).input_ids) + [tok.eos_token_id]
-        seqs.append((p + r, [-100] * len(p) + r))
-    opt = torch.optim.AdamW(model.parameters(), lr=lr)
-    rng = random.Random(seed)
-    order: list[int] = []
-    losses = []
-    for _ in (bar := tqdm(range(steps), desc="full", disable=not progress)):
-        idx = []
-        while len(idx) < min(batch, len(seqs)):
-            if not order:
-                order = list(range(len(seqs)))
-                rng.shuffle(order)
-            idx.append(order.pop())
-        n = max(len(seqs[i][0]) for i in idx)
-        ids = torch.full((len(idx), n), tok.pad_token_id, dtype=torch.long)
-        labels = torch.full((len(idx), n), -100, dtype=torch.long)
-        mask = torch.zeros((len(idx), n), dtype=torch.long)
-        for row, i in enumerate(idx):
-            s, lab = seqs[i]
-            ids[row, : len(s)], labels[row, : len(s)] = torch.tensor(s), torch.tensor(lab)
-            mask[row, : len(s)] = 1
-        loss = model(input_ids=ids, attention_mask=mask, labels=labels).loss
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-        opt.step()
-        losses.append(loss.item())
-        bar.set_postfix(loss=f"{losses[-1]:.3f}")
+    losses = sft_train(model, tok, examples, steps, lr, seed, batch, "full", progress)
     model.save_pretrained(str(base))
     return {
         "steps": steps,

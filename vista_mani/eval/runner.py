@@ -284,6 +284,11 @@ class EpisodeRunner:
         path = Path(self.setup.video_dir) / f"{_safe_name(str(ep['id']))}.mp4"
         return EpisodeVideo(path, ep, self._topdowns[scene])
 
+    def _overlay(self) -> tuple[list | None, list | None]:
+        """The policy's ``video_overlay()`` (panels, text lines), or (None, None) without one."""
+        overlay = getattr(self.policy, "video_overlay", None)
+        return overlay() if callable(overlay) else (None, None)
+
     def _write_trace(self, ep: dict) -> str | None:
         """The policy's per-step trace as ``traces/<episode>.jsonl`` (relative path), if it has one."""
         get = getattr(self.policy, "episode_trace", None)
@@ -343,16 +348,17 @@ class EpisodeRunner:
             termination, error = "error", "env.reset failed: " + _short_traceback(e)
         if termination is None:
             try:
-                video = self._video(ep)
-                if video is not None:
-                    video.add(obs["rgb"], traj[-1], f"{ep['id']} step 0")
-            except Exception as e:
-                print(f"[vista-mani] video for {ep['id']} disabled: {e}", file=sys.stderr)
-                video = None
-            try:
                 self.policy.reset(self._task(ep, seed))
             except Exception as e:
                 termination, error = "error", "policy.reset raised: " + _short_traceback(e)
+        if termination is None:
+            try:  # after the reset, so the first frame already has the policy's overlay layout
+                video = self._video(ep)
+                if video is not None:
+                    video.add(obs["rgb"], traj[-1], f"{ep['id']} step 0", *self._overlay())
+            except Exception as e:
+                print(f"[vista-mani] video for {ep['id']} disabled: {e}", file=sys.stderr)
+                video = None
         while termination is None:
             if steps >= s.max_steps:
                 termination = "timeout"
@@ -382,10 +388,8 @@ class EpisodeRunner:
             if video is not None:
                 try:
                     name = ACTION_NAMES[idx] if idx is not None else f"invalid {action!r}"[:40]
-                    overlay = getattr(self.policy, "video_overlay", None)
-                    panels, lines = overlay() if callable(overlay) else (None, None)
                     video.add(
-                        obs["rgb"], traj[-1], f"{ep['id']} step {steps}: {name}", panels, lines
+                        obs["rgb"], traj[-1], f"{ep['id']} step {steps}: {name}", *self._overlay()
                     )
                 except Exception as e:
                     print(f"[vista-mani] video for {ep['id']} stopped: {e}", file=sys.stderr)

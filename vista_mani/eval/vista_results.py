@@ -25,13 +25,13 @@ import argparse
 import json
 import shutil
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from vista_mani.envs.splits import LANG_SPLITS
-from vista_mani.eval.baseline_results import LEARNED_THRESHOLD, PUBLISHED_ROBOTHOR
+from vista_mani.eval.baseline_results import LEARNED_THRESHOLD, PUBLISHED_ROBOTHOR, Baseline
 from vista_mani.eval.results import atomic_write_text, read_jsonl
 from vista_mani.eval.stats import bootstrap_ci
 
@@ -51,13 +51,11 @@ PUBLISHED_R2R: dict[str, tuple[float, float, float, float]] = {
 BUCKETS: tuple[tuple[float, float], ...] = ((0, 2), (2, 4), (4, 6), (6, 1e9))
 
 
-@dataclass(frozen=True)
-class Agent:
-    slug: str
-    label: str
-    agent: str
-    options: dict[str, str] = field(default_factory=dict)
-    privileged: bool = False
+Agent = Baseline  # one (slug, label, agent, options) record for every row of the page
+
+
+def privileged(a: Agent) -> bool:
+    return a.agent == "oracle" or a.options.get("localizer") == "gt"
 
 
 VISTA = Agent("vista", "VISTA (embedded defaults)", "vista")
@@ -73,10 +71,10 @@ BASELINES = (
     COW_LEARNED,
     Agent("cow_learned_commonsense", "CoW + learned + commonsense (ESC-style)", "cow",
           {"localizer": "learned", "threshold": LEARNED_THRESHOLD, "commonsense": "true"}),
-    Agent("cow_gt", "CoW + ground-truth mask [privileged]", "cow", {"localizer": "gt"}, True),
+    Agent("cow_gt", "CoW + ground-truth mask [privileged]", "cow", {"localizer": "gt"}),
     Agent("random", "random", "random"),
 )  # fmt: skip
-ORACLE = Agent("oracle", "oracle [privileged]", "oracle", {}, True)
+ORACLE = Agent("oracle", "oracle [privileged]", "oracle")
 R2R_BASELINES = (COW_LEARNED, BASELINES[3], ORACLE)
 SHOWCASE = Agent("vista_showcase", "VISTA with --video", "vista")
 
@@ -346,6 +344,41 @@ def export_showcase(runs: Path, docs: Path) -> list[tuple[dict, str]]:
 
 
 # ----------------------------------------------------------------------------- page
+def reasoner_section(card_path: Path | None = None) -> list[str]:
+    """The hf-vs-rules comparison from the reasoner card (`vista-mani train reasoner`)."""
+    p = card_path or Path(__file__).resolve().parents[1] / "data" / "models" / "reasoner_hf.json"
+    if not p.is_file():
+        return []
+    c = json.loads(p.read_text())
+    m = c.get("metrics_heldout") or {}
+    hf, rules = m.get("hf") or {}, m.get("rules") or {}
+    base = (m.get("baselines") or {}).get("first_candidate") or {}
+    counts = (c.get("data") or {}).get("counts") or {}
+
+    def pct(d: dict) -> str:
+        return f"{100 * d['accuracy']:.1f} %" if d.get("accuracy") is not None else "-"
+
+    return [
+        "## Reasoner backends on train-split validation",
+        "",
+        f"`vista-mani train reasoner` labelled {counts.get('decisions', '?')} frontier decisions of "
+        f"{counts.get('episodes', '?')} train episodes with the geodesically best candidate (privileged "
+        f"expert), fine-tuned {c.get('model', 'the hf backend')}, and compared the backends on "
+        f"{counts.get('heldout_pairs', '?')} decisions of held-out train episodes: expert agreement hf "
+        f"{pct(hf)} ({hf.get('fallbacks', 0)} unparsed answers), rules {pct(rules)}, always the first "
+        f"candidate {pct(base)}. "
+        + (
+            "The fine-tuned model is shipped."
+            if c.get("shipped")
+            else "hf does not beat rules, so no LM is shipped and `rules` stays the default; the "
+            "card is `vista_mani/data/models/reasoner_hf.json`."
+        ),
+        "",
+        f"    {c.get('command', '')}",
+        "",
+    ]
+
+
 def _metric_row(label: str, recs: list[dict], keys: list[tuple[str, float, int]]) -> str:
     return f"| {label} | {len(recs)} | " + " | ".join(est(recs, k, s, d) for k, s, d in keys) + " |"
 
@@ -409,7 +442,7 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
         best = None
         for b in BASELINES:
             p = paired(load(runs, b, "val"), ids)
-            if p is None or b.privileged or b.agent == "random":
+            if p is None or privileged(b) or b.agent == "random":
                 continue
             d = paired_diff(v, p, "success")
             L.append("- " + verdict(d, f"VISTA - {b.label}, SR"))
@@ -570,6 +603,8 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
                 + f"; [raw trace](episodes/{ep['episode_id']}.jsonl)"
             )
         L += [""]
+    # ---- reasoner backends
+    L += reasoner_section()
     # ---- published
     L += [
         "## Published numbers (seed paper; other simulators and scenes, not comparable one to one)",

@@ -242,18 +242,18 @@ class VistaPolicy(CowPolicy):
 
     def video_overlay(self) -> tuple[list[tuple[str, np.ndarray]], list[str]]:
         """The last decision's images (I_SD, I_inpaint, A_t) and text for ``--video``."""
-        panels: list[tuple[str, np.ndarray]] = []
-        if self._caption and self._caption in self._sd_cache:
-            panels.append(("I_SD", self._sd_cache[self._caption]))
-        if self._inpaint is not None:
-            panels.append(("I_inpaint", self._inpaint))
-        if self._amap is not None:
-            panels.append(("A_t", self._amap))
+        blank = np.zeros((32, 32, 3), np.uint8)  # before the first step: same layout, empty panels
+        sd = self._sd_cache.get(self._caption) if self._caption else None
+        panels: list[tuple[str, np.ndarray]] = [
+            ("I_SD", sd if sd is not None else blank),
+            ("I_inpaint", self._inpaint if self._inpaint is not None else blank),
+            ("A_t", self._amap if self._amap is not None else blank),
+        ]
         r = self._trace[-1] if self._trace else {}
         lines = [
             f"mode {r.get('mode')} u={r.get('u')} s={r.get('s')} | {r.get('agent_mode')}",
             f"caption: {self._caption}" if self._caption else "caption: -",
-            f"{self._attention_text}",
+            getattr(self, "_attention_text", ""),
         ]
         if r.get("reasoning"):
             lines += [ln for ln in r["reasoning"].splitlines()]
@@ -280,8 +280,9 @@ class VistaPolicy(CowPolicy):
                 "reasoning": r.text if r else None,
                 "choice": r.choice if r else None,
                 "probs": {k: round(v, 4) for k, v in r.probs.items()} if r else None,
-                # the reasoner's full input and the candidates' map positions (world x, y): what
-                # `vista-mani train reasoner` labels with expert choices
+                # the reasoner's full input and the candidates' positions in the agent's own map
+                # frame (start pose = origin, facing +x): what `vista-mani train reasoner` labels
+                # with expert choices (it converts them with the episode's start pose)
                 "reasoning_input": asdict(self._reasoning_input) if r else None,
                 "candidates_xy": self._candidates_xy if r else None,
                 "action": ACTION_NAMES[action] if 0 <= action < len(ACTION_NAMES) else action,

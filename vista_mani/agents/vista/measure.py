@@ -299,6 +299,9 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--paf-weights", default=None, help="default: the shipped filter")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--report-only", action="store_true", help="rewrite --docs from the --out measurements"
+    )
     return p
 
 
@@ -307,12 +310,18 @@ def cli(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
-    res = measure(
-        args.data, args.work, args.out, args.sheet, not args.no_progress, args.paf_weights
-    )
+    if args.report_only:
+        if not Path(args.out).is_file():
+            raise SystemExit(f"--report-only: {args.out} does not exist (run without it first)")
+        res = json.loads(Path(args.out).read_text())
+    else:
+        res = measure(
+            args.data, args.work, args.out, args.sheet, not args.no_progress, args.paf_weights
+        )
     from vista_mani.agents.vista.model_cards import write_models_md
 
     write_models_md(args.docs, res)
     print(json.dumps({k: v for k, v in res.items() if k != "classifier"}, indent=1, default=float))
-    print(f"wrote {args.out}, {args.sheet}, {args.docs}", file=sys.stderr)
+    wrote = [args.docs] if args.report_only else [args.out, args.sheet, args.docs]
+    print(f"wrote {', '.join(wrote)}", file=sys.stderr)
     return 0

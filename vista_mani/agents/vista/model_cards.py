@@ -73,6 +73,7 @@ def write_models_md(path: str | Path, res: dict) -> str:
         "that a wall-clock limit cut at step N with the same learning-rate schedule.",
         "",
     ]
+    L += _reproductions()
     if dif:
         mc = dif["model_config"]
         L += [
@@ -87,7 +88,9 @@ def write_models_md(path: str | Path, res: dict) -> str:
             "(10 % caption dropout in training). "
             "Inpainting uses the same model RePaint-style (known pixels re-imposed at every step). "
             "The masked region is `diffusion.inpaint_mask`: columns 25-75 % and rows 30-90 % of the "
-            "view, the region straight ahead.",
+            "view, the region straight ahead. The measurements below use 20 DDIM steps; the `vista` "
+            "agent samples with 8 (`imagine_steps`, for speed: one call then takes about 0.3 s on one "
+            "core instead of 0.8 s).",
             "",
             f"Data: {dif['data']['train_goals']} train goal views (captions from the scene's ground "
             f"truth), {dif['data']['holdout_goals']} held out (every 10th train apartment) for early "
@@ -212,3 +215,22 @@ def write_models_md(path: str | Path, res: dict) -> str:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     Path(path).write_text(text)
     return text
+
+
+def _reproductions() -> list[str]:
+    """Full replays of the training commands, compared with the shipped weights
+    (``scripts/compare_weights.py`` writes ``data/models/reproductions.json``)."""
+    p = Path(__file__).resolve().parents[2] / "data" / "models" / "reproductions.json"
+    if not p.is_file():
+        return []
+    rows = json.loads(p.read_text())
+    L = ["Full replays on this machine, compared tensor by tensor with the shipped file:", ""]
+    L += ["| model | command | time | equal tensors | max abs difference | date |",
+          "|---|---|---|---|---|---|"]  # fmt: skip
+    for name, r in sorted(rows.items()):
+        t = f"{r['minutes']:.1f} min" if r.get("minutes") is not None else "-"
+        L.append(
+            f"| {name} (`{r['shipped']}`) | `{r['command']}` | {t} | "
+            f"{r['tensors_equal']} / {r['tensors']} | {r['max_abs_diff']:.3g} | {r['date']} |"
+        )
+    return L + [""]

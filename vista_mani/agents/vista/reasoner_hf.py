@@ -224,48 +224,24 @@ class HFReasoner(Reasoner):
         )
 
 
-def finetune_lora(
+def sft_train(
+    model: Any,
+    tok: Any,
     examples: list[dict],
-    base: str,
-    out: str,
-    steps: int = 200,
-    lr: float = 2e-4,
-    rank: int = 8,
-    seed: int = 0,
-    batch: int = 4,
+    steps: int,
+    lr: float,
+    seed: int,
+    batch: int,
+    desc: str = "train",
     progress: bool = True,
     device: str = "cpu",
-) -> dict:
-    """Train a LoRA adapter on (prompt, response) pairs and save it to ``out``.
-
-    Each example is ``{"prompt": build_prompt text, "response": format_response text}``. The loss
-    covers only the response (+ EOS), so the adapter learns to answer, not to echo prompts.
-    Batches cycle through a seeded shuffle; the same inputs give the same adapter.
-    """
+) -> list[float]:
+    """Supervised steps on (prompt, response) pairs over the model's trainable parameters; the
+    loss covers only the response (+ EOS). Batches cycle through a seeded shuffle. Returns the
+    per-step losses. Shared by :func:`finetune_lora` and full fine-tuning of a tiny base."""
     import torch
-    from peft import LoraConfig, get_peft_model
     from tqdm import tqdm
-    from transformers import AutoModelForCausalLM, AutoTokenizer
 
-    if not examples:
-        raise ValueError("finetune_lora: no examples")
-    for i, ex in enumerate(examples):
-        if not isinstance(ex.get("prompt"), str) or not isinstance(ex.get("response"), str):
-            raise ValueError(f"finetune_lora: example {i} needs str 'prompt' and 'response'")
-    t0 = time.time()
-    random.seed(seed)
-    torch.manual_seed(seed)
-    tok = AutoTokenizer.from_pretrained(base, local_files_only=True)
-    model = AutoModelForCausalLM.from_pretrained(base, local_files_only=True, dtype=torch.float32)
-    cfg = LoraConfig(
-        task_type="CAUSAL_LM",
-        r=rank,
-        lora_alpha=2 * rank,
-        lora_dropout=0.0,
-        target_modules=["q_proj", "k_proj", "v_proj", "o_proj"],
-    )
-    model = get_peft_model(model, cfg).to(device)
-    model.train()
     pad = tok.pad_token_id if tok.pad_token_id is not None else tok.eos_token_id
     seqs = []
     for ex in examples:
@@ -277,7 +253,7 @@ def finetune_lora(
     rng = random.Random(seed)
     order: list[int] = []
     losses: list[float] = []
-    bar = tqdm(range(steps), desc="lora", disable=not progress)
+    bar = tqdm(range(steps), desc=desc, disable=not progress)
     for _ in bar:
         idx = []
         while len(idx) < min(batch, len(seqs)):
@@ -303,6 +279,51 @@ def finetune_lora(
         opt.step()
         losses.append(loss.item())
         bar.set_postfix(loss=f"{losses[-1]:.3f}")
+    return losses
+
+
+def finetune_lora(
+    examples: list[dict],
+    base: str,
+    out: str,
+    steps: int = 200,
+    lr: float = 2e-4,
+    rank: int = 8,
+    seed: int = 0,
+    batch: int = 4,
+    progress: bool = True,
+    device: str = "cpu",
+) -> dict:
+    """Train a LoRA adapter on (prompt, response) pairs and save it to ``out``.
+
+    Each example is ``{"prompt": build_prompt text, "response": format_response text}``. The loss
+    covers only the response (+ EOS), so the adapter learns to answer, not to echo prompts.
+    Batches cycle through a seeded shuffle; the same inputs give the same adapter.
+    """
+    import torch
+    from peft import LoraConfig, get_peft_model
+    from transformers import AutoModelForCausalLM, AutoTokenizer
+
+    if not examples:
+        raise ValueError("finetune_lora: no examples")
+    for i, ex in enumerate(examples):
+        if not isinstance(ex.get("prompt"), str) or not isinstance(ex.get("response"), str):
+            raise ValueError(f"finetune_lora: example {i} needs str 'prompt' and 'response'")
+    t0 = time.time()
+    random.seed(seed)
+    torch.manual_seed(seed)
+    tok = AutoTokenizer.from_pretrained(base, local_files_only=True)
+    model = AutoModelForCausalLM.from_pretrained(base, local_files_only=True, dtype=torch.float32)
+    cfg = LoraConfig(
+        task_type="CAUSAL_LM",
+        r=rank,
+        lora_alpha=2 * rank,
+        lora_dropout=0.0,
+        target_modules=["q_proj", "k_proj", "v_proj", "o_proj"],
+    )
+    model = get_peft_model(model, cfg).to(device)
+    model.train()
+    losses = sft_train(model, tok, examples, steps, lr, seed, batch, "lora", progress, device)
     Path(out).mkdir(parents=True, exist_ok=True)
     model.save_pretrained(out)
     return {

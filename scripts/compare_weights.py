@@ -1,0 +1,68 @@
+"""Compare a replayed training run's weights with the shipped ones and record the result.
+
+    .venv/bin/python scripts/compare_weights.py SHIPPED.pt REPLAYED.pt --name imagination \
+        --command "vista-mani train imagination ..." [--minutes 26.2]
+
+Prints the number of equal tensors and the largest absolute difference, and records them in
+``vista_mani/data/models/reproductions.json`` (one entry per model name, replaced on a rerun), which
+``vista-mani results imagination`` prints on docs/models.md. Exits 1 if the tensor names differ.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import sys
+from pathlib import Path
+
+import torch
+
+OUT = Path(__file__).resolve().parents[1] / "vista_mani" / "data" / "models" / "reproductions.json"
+
+
+def state_of(path: str) -> dict:
+    blob = torch.load(path, map_location="cpu", weights_only=False)
+    if not isinstance(blob, dict) or "state" not in blob:
+        raise SystemExit(f"{path}: not a vista_mani weights file (no 'state' entry)")
+    return blob["state"]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("shipped")
+    ap.add_argument("replayed")
+    ap.add_argument("--name", required=True, help="model name (imagination, paf, localizer)")
+    ap.add_argument("--command", required=True, help="the training command that was replayed")
+    ap.add_argument("--minutes", type=float, default=None, help="the replay's training time")
+    ap.add_argument("--out", default=str(OUT))
+    a = ap.parse_args()
+    sa, sb = state_of(a.shipped), state_of(a.replayed)
+    if set(sa) != set(sb):
+        print(f"tensor names differ: {sorted(set(sa) ^ set(sb))[:5]} ...", file=sys.stderr)
+        return 1
+    equal = sum(torch.equal(sa[k], sb[k]) for k in sa)
+    diff = max(
+        float((sa[k].double() - sb[k].double()).abs().max()) if sa[k].numel() else 0.0 for k in sa
+    )
+    entry = {
+        "tensors": len(sa),
+        "tensors_equal": equal,
+        "max_abs_diff": diff,
+        "command": a.command,
+        "minutes": a.minutes,
+        "date": datetime.date.today().isoformat(),
+        "shipped": Path(a.shipped).name,
+    }
+    out = Path(a.out)
+    data = json.loads(out.read_text()) if out.is_file() else {}
+    data[a.name] = entry
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=1) + "\n")
+    tmp.replace(out)
+    print(json.dumps({a.name: entry}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
