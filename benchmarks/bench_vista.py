@@ -8,6 +8,7 @@ a last line ``vista_vs_cow_decision_time_ratio: X`` (VISTA's mean decision time 
 The seed reports 8 decisions/s on an A100.
 
     .venv/bin/python benchmarks/bench_vista.py [--episodes 2] [--split val] [--threads 1]
+        [--variants vista "vista cot=false" ...]   (default: all; "cow learned" always runs)
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ def main() -> None:
     ap.add_argument("--env", default="VistaObjectNav-v1")
     ap.add_argument("--threads", type=int, default=1, help="torch threads in the policy")
     ap.add_argument("--out", default=None, help="keep the run folders here (default: temporary)")
+    ap.add_argument("--md", default=None, help="also write the table as markdown to this file")
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     args = ap.parse_args()
     import torch
 
@@ -46,7 +49,8 @@ def main() -> None:
 
     root = Path(args.out or tempfile.mkdtemp(prefix="bench_vista_"))
     rows = {}
-    for name, opts in {**VARIANTS, "cow learned": None}.items():
+    chosen = {k: VARIANTS[k] for k in args.variants}
+    for name, opts in {**chosen, "cow learned": None}.items():
         out = root / name.replace(" ", "_").replace("=", "-")
         agent = "cow" if opts is None else "vista"
         options = {"localizer": "learned", "threshold": "0.9"} if opts is None else opts
@@ -81,7 +85,26 @@ def main() -> None:
         "note: 'cow learned' has no trace, so its time includes the simulator step; "
         "the ratio is therefore a lower bound"
     )
-    print(f"vista_vs_cow_decision_time_ratio: {rows['vista'][1] / cow_ms:.2f}")
+    if "vista" in rows:
+        print(f"vista_vs_cow_decision_time_ratio: {rows['vista'][1] / cow_ms:.2f}")
+    if args.md:
+        md = [
+            "# VISTA decisions per second (`benchmarks/bench_vista.py`)",
+            "",
+            f"{args.episodes} {args.split} episodes of {args.env} per variant, one worker, "
+            f"{args.threads} torch thread(s), run on {time.strftime('%Y-%m-%d')} on this machine "
+            f"({os.cpu_count()} CPU cores). Policy time only (the simulator excluded) except for "
+            "'cow learned', whose time includes the simulator step. Stages in mean ms per decision, "
+            "amortised over all decisions.",
+            "",
+            "| variant | decisions | ms/decision | decisions/s | stages (ms) |",
+            "|---|---|---|---|---|",
+        ]
+        for name, (n, ms, st, _) in rows.items():
+            stage = ", ".join(f"{k} {v:.1f}" for k, v in sorted(st.items(), key=lambda kv: -kv[1]))
+            md.append(f"| {name} | {n} | {ms:.1f} | {1000 / ms:.2f} | {stage} |")
+        Path(args.md).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.md).write_text("\n".join(md) + "\n")
 
 
 if __name__ == "__main__":

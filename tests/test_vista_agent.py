@@ -18,7 +18,7 @@ from vista_mani.agents.vista import paf as P  # noqa: E402
 from vista_mani.agents.vista.agent import (  # noqa: E402
     VistaPolicy,
     describe_attention,
-    direction_mass,
+    direction_peak,
 )
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -94,8 +94,10 @@ def test_attention_helpers():
     a[40:60, :20] = 1.0
     assert "left side" in describe_attention(a, 0.5)
     assert "nothing" in describe_attention(np.zeros((10, 10)), 0.5)
-    assert direction_mass(a, 40.0) > direction_mass(a, 0.0) == 0.0
-    assert direction_mass(a, 120.0) == 0.0
+    assert direction_peak(a, 40.0) == 1.0 and direction_peak(a, 0.0) == 0.0
+    a[50, 95] = 0.3  # one weak response at the right edge: the peak, not a diluted mean
+    assert direction_peak(a, -40.0) == pytest.approx(0.3)
+    assert direction_peak(a, 120.0) == 0.0
 
 
 def test_video_overlay_composes(models):

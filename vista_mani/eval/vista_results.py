@@ -586,10 +586,15 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
             "torch thread per worker, two workers sharing the two cores). Imagination stages are "
             "amortised: the imaginer runs only on refresh steps. AIS modes: "
             f"{info.get('modes', '-')}. The seed reports 8 decisions/s on an A100. "
-            "`benchmarks/bench_vista.py` measures the same per variant on an idle machine.",
+            "`benchmarks/bench_vista.py` measures the same per variant on an idle machine "
+            "([vista_speed.md](vista_speed.md), when it has been run with `--md docs/vista_speed.md`).",
             "",
         ]
         L += tab + [""]
+        bench = docs / "vista_speed.md"
+        if bench.is_file():
+            rows = [ln for ln in bench.read_text().splitlines() if ln.startswith("|")]
+            L += ["On an idle machine (from [vista_speed.md](vista_speed.md)):", ""] + rows + [""]
     # ---- showcase
     made = export_showcase(runs, docs)
     if made:

@@ -8,19 +8,19 @@ Per step (all from the agent's own sensors; nothing privileged):
    poses that revisit an earlier spot, plus blocked moves) and the visual-semantic similarity ``s_t``
    (cosine of the filter encoder's embeddings of I_SD and O_t): **static** iff ``u_t < tau_u`` and
    ``s_t > tau_s``, else **dynamic**. ``ais=false`` is always dynamic.
-2. **Imagination** is refreshed every ``inpaint_every`` steps (the *refresh* steps) and whenever
-   the AIS switches to dynamic mode. Static mode imagines from the instruction alone: the caption is
-   the goal text + train-caption priors (fixed per episode), so I_SD is computed once. Dynamic mode
-   re-captions from the current view on each refresh (goal + the furniture in view). I_SD is cached
-   per caption; the current view is inpainted (I_inpaint) on each refresh. Why a refresh period:
+2. **Imagination**. Static mode imagines from the instruction alone: the caption is the goal text
+   + train-caption priors (fixed per episode), so I_SD is computed once, and I_inpaint is kept as
+   it was. Dynamic mode is observation-driven: every ``inpaint_every`` steps and whenever the AIS
+   switches to it, it re-captions the current view (goal + the furniture in view) and inpaints it
+   (I_inpaint). I_SD is cached per caption. Why a refresh period:
    one diffusion call costs ~0.3 s on a CPU core (``imagine_steps`` DDIM steps), so redrawing on
    every step would cap the agent at ~1.5 decisions/s.
 3. **Alignment**: the filter gives A_t over the view. The goal evidence the planner acts on is the
    learned text localizer's map L_t *verified* by A_t: pixels outside the (dilated) filter mask are
    halved, so only pixels both support reach the localizer's threshold (``filter=false``: L_t alone).
 4. **Reasoning**: while exploring, the reasoner chooses among the four nearest frontiers (the
-   candidates A-D) from textual/numeric cues (attention in each direction, commonsense evidence,
-   distance, continuity); its distribution orders the frontiers, and its entropy feeds u_t.
+   candidates A-D) from textual/numeric cues (the peak of A_t and of the text localizer's map in
+   each direction, commonsense evidence, distance, continuity); its distribution orders the frontiers, and its entropy feeds u_t.
 5. The CoW stack turns the choice into discrete actions: exploit and Stop as in ``cow``.
 
 Ablations: ``imagination=false`` (filter with the imagined inputs blanked), ``filter=false``,
@@ -63,8 +63,11 @@ def make_reasoner(name: str, **options: Any):
     raise ReasonerError(f"unknown reasoner {name!r}; known: rules, hf, openai")
 
 
-def direction_mass(amap: np.ndarray, bearing_deg: float, hfov_deg: float = 90.0) -> float:
-    """Mean of ``amap`` in the image column band a bearing falls in (0 when out of view)."""
+def direction_peak(amap: np.ndarray, bearing_deg: float, hfov_deg: float = 90.0) -> float:
+    """The strongest response of ``amap`` in the image column band a bearing falls in (0 when
+    out of view). Why the peak, not the mean: goal maps are sparse (a mug covers < 1 % of the
+    view), so a band mean stays near 0 and could never outweigh a metre of path in the reasoner;
+    the peak reads as "how sure is the map that the goal lies this way", in [0, 1]."""
     half = hfov_deg / 2
     if abs(bearing_deg) > half:
         return 0.0
@@ -72,7 +75,7 @@ def direction_mass(amap: np.ndarray, bearing_deg: float, hfov_deg: float = 90.0)
     # bearing is CCW-positive (left); image x grows to the right
     x = (0.5 - math.tan(math.radians(bearing_deg)) / (2 * math.tan(math.radians(half)))) * w
     lo, hi = int(max(0, x - w / 8)), int(min(w, x + w / 8))
-    return float(amap[:, lo:hi].mean()) if hi > lo else 0.0
+    return float(amap[:, lo:hi].max()) if hi > lo else 0.0
 
 
 def describe_attention(amap: np.ndarray, threshold: float) -> str:
@@ -346,10 +349,11 @@ class VistaPolicy(CowPolicy):
         # 2. imagination
         if self.use_imagination:
             goal = self.goal
-            refresh = (
-                self._inpaint is None
-                or self.t % self.inpaint_every == 0
-                or (self._mode == "dynamic" and self._prev_mode != "dynamic")
+            # static mode is instruction-driven: it keeps the last I_inpaint and only imagines
+            # from the goal text; dynamic mode redraws the view (and re-captions it) on refreshes
+            refresh = self._inpaint is None or (
+                self._mode == "dynamic"
+                and (self.t % self.inpaint_every == 0 or self._prev_mode != "dynamic")
             )
             if self._mode == "static":
                 cap = self.captioner.static(goal, self.category)
@@ -412,8 +416,8 @@ class VistaPolicy(CowPolicy):
         keys = "ABCD"
         amap = self._amap if self._amap is not None else np.zeros((1, 1), np.float32)
         for k, f in zip(keys, frontiers[:4], strict=False):
-            att = direction_mass(amap, f.bearing_deg)
-            ev = direction_mass(self._L, f.bearing_deg) if self._L is not None else 0.0
+            att = direction_peak(amap, f.bearing_deg)
+            ev = direction_peak(self._L, f.bearing_deg) if self._L is not None else 0.0
             cs = self.commonsense_cue.semantic_score(f.centroid_xy) if self.commonsense_cue else 0.0
             prev = 0.0
             if self._chosen_xy is not None:

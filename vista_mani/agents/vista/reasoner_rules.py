@@ -3,7 +3,7 @@
 Why a rule backend: it needs no model, runs in microseconds, and is the baseline the ``hf`` backend
 must beat on train-split validation before a fine-tuned LM is shipped. Score per candidate:
 ``attention_weight * attention + commonsense_weight * commonsense - distance_weight * distance_m +
-consistency * previous``, where ``attention`` is how much of the alignment map A_t falls in that
+consistency * previous``, where ``attention`` is the peak of the alignment map A_t in that
 candidate's direction (0 when out of view), ``commonsense`` the ESC-style prior of what was seen near
 it, and ``previous`` 1 for the candidate continuing the last choice. The distribution is a softmax of
 the scores at ``temperature``; the choice is its argmax (ties: the earlier key).
