@@ -87,6 +87,10 @@ def test_page_pairs_baselines_and_reports_verdicts(runs: Path, tmp_path: Path) -
     assert row.split("|")[2].strip() == "12"
     assert "VISTA - CoW + learned localizer, SR" in md and "better" in md
     assert "### Ablations (first 8 val episodes, paired)" in md
+    assert (
+        V.differ([{"trajectory": [[0, 0]]}] * 2, [{"trajectory": [[0, 0]]}, {"trajectory": []}])
+        == 1
+    )
     assert md.count("not run yet") == 7  # the Pasture splits
     assert "| oracle [privileged] | 6 |" in md
     assert "decisions/s" in md and "| localizer | 5.0 |" in md

@@ -166,6 +166,11 @@ def paired_diff(
     return scale * float(d.mean()), scale * lo, scale * hi
 
 
+def differ(a: list[dict], b: list[dict]) -> int:
+    """How many paired episodes have different trajectories (the component changed behaviour)."""
+    return sum(x.get("trajectory") != y.get("trajectory") for x, y in zip(a, b, strict=True))
+
+
 def verdict(diff: tuple[float, float, float], what: str) -> str:
     m, lo, hi = diff
     if lo > 0:
@@ -453,12 +458,12 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
         a_ids = ids[: plan.ablation]
         L += [f"### Ablations (first {len(a_ids)} val episodes, paired)", ""]
         L += [
-            "| agent | n | SR | SPL | NE | TL | SR vs VISTA (paired) |",
-            "|---|---|---|---|---|---|---|",
+            "| agent | n | SR | SPL | NE | TL | SR vs VISTA (paired) | trajectories that differ |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         v_a = paired(v, a_ids) or []
         abl_rows = [("VISTA", v_a)]
-        L.append(_metric_row(VISTA.label, v_a, ON_KEYS)[:-1] + " - |")
+        L.append(_metric_row(VISTA.label, v_a, ON_KEYS)[:-1] + " - | - |")
         for a in ABLATIONS:
             p = paired(load(runs, a, "val"), a_ids)
             if p is None:
@@ -467,7 +472,8 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
             abl_rows.append((a.label.replace("VISTA ", ""), p))
             d = paired_diff(p, v_a, "success")
             L.append(
-                _metric_row(a.label, p, ON_KEYS)[:-1] + f" {d[0]:+.1f} [{d[1]:+.1f}, {d[2]:+.1f}] |"
+                _metric_row(a.label, p, ON_KEYS)[:-1]
+                + f" {d[0]:+.1f} [{d[1]:+.1f}, {d[2]:+.1f}] | {differ(p, v_a)} of {len(p)} |"
             )
         p = paired(load(runs, COW_LEARNED, "val"), a_ids)
         if p is not None:
@@ -475,7 +481,9 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
         L += [""]
         L += [
             "An ablation *hurts* when its SR difference to VISTA has an interval entirely below 0. "
-            "With a few dozen episodes the intervals are wide; read the differences as such.",
+            "With a few dozen episodes the intervals are wide; read the differences as such. The "
+            "last column counts the episodes whose pose sequence is not the same as VISTA's: how "
+            "often the ablated component changed what the agent did at all.",
             "",
         ]
         # ---- per category
