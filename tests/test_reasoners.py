@@ -296,3 +296,26 @@ def test_openai_errors_raise_with_url(server: str) -> None:
         OpenAIReasoner()
     with pytest.raises(ReasonerError, match="timeout"):
         OpenAIReasoner(url="http://127.0.0.1:1/v1", timeout="soon")
+
+
+def test_shipped_reasoner_card_matches_the_files() -> None:
+    """The card of `vista-mani train reasoner` says whether an LM ships; if it does, the shipped
+    base + adapter load and answer with a distribution over the candidates."""
+    models = Path(__file__).resolve().parents[1] / "vista_mani" / "data" / "models"
+    card = json.loads((models / "reasoner_hf.json").read_text())
+    ship_dir = models / "reasoner_hf"
+    if not card["shipped"]:
+        assert not (ship_dir / "lora").exists()
+        assert (
+            card["metrics_heldout"]["hf"]["accuracy"]
+            <= card["metrics_heldout"]["rules"]["accuracy"]
+        )
+        return
+    assert card["metrics_heldout"]["hf"]["accuracy"] > card["metrics_heldout"]["rules"]["accuracy"]
+    size = sum(f.stat().st_size for f in ship_dir.rglob("*") if f.is_file())
+    assert size < 10e6
+    r = HFReasoner(path=str(ship_dir / "base"), lora=str(ship_dir / "lora"), max_new_tokens=96)
+    inp = make_input(3)
+    out = r.reason(inp)
+    assert set(out.probs) == set(inp.keys) and out.choice in inp.keys
+    assert math.isclose(sum(out.probs.values()), 1.0, abs_tol=1e-9)

@@ -91,7 +91,8 @@ def test_page_pairs_baselines_and_reports_verdicts(runs: Path, tmp_path: Path) -
         V.differ([{"trajectory": [[0, 0]]}] * 2, [{"trajectory": [[0, 0]]}, {"trajectory": []}])
         == 1
     )
-    assert md.count("not run yet") == 7  # the Pasture splits
+    # the seven Pasture splits, and the hf-reasoner row when a fine-tuned reasoner is shipped
+    assert md.count("not run yet") == 7 + (V.VISTA_HF in V.val_variants())
     assert "| oracle [privileged] | 6 |" in md
     assert "decisions/s" in md and "| localizer | 5.0 |" in md
     assert (docs / "figures" / "vista_ablations.png").stat().st_size > 1000

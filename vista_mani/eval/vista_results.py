@@ -65,6 +65,18 @@ ABLATIONS = (
     Agent("vista_no_ais", "VISTA ais=false (always dynamic)", "vista", {"ais": "false"}),
     Agent("vista_no_cot", "VISTA cot=false", "vista", {"cot": "false"}),
 )
+HF_DIR = "vista_mani/data/models/reasoner_hf"  # written by `vista-mani train reasoner` if it ships
+VISTA_HF = Agent("vista_hf", "VISTA reasoner=hf (shipped tiny LLaMA + LoRA)", "vista",
+                 {"reasoner": "hf", "reasoner_path": f"{HF_DIR}/base",
+                  "reasoner_lora": f"{HF_DIR}/lora"})  # fmt: skip
+
+
+def val_variants() -> tuple[Agent, ...]:
+    """The ablations, plus the hf reasoner when a fine-tuned one is shipped (val rows only)."""
+    shipped = (Path(__file__).resolve().parents[2] / HF_DIR / "lora").is_dir()
+    return ABLATIONS + ((VISTA_HF,) if shipped else ())
+
+
 COW_LEARNED = Agent("cow_learned", "CoW + learned localizer", "cow",
                     {"localizer": "learned", "threshold": LEARNED_THRESHOLD})  # fmt: skip
 BASELINES = (
@@ -91,7 +103,7 @@ class Plan:
     def runs(self) -> list[tuple[Agent, str, str, int]]:
         """(agent, env, split, episodes) for every evaluation this page needs."""
         out = [(VISTA, ON_ENV, "val", self.objectnav)]
-        out += [(a, ON_ENV, "val", self.ablation) for a in ABLATIONS]
+        out += [(a, ON_ENV, "val", self.ablation) for a in val_variants()]
         out += [(b, ON_ENV, "val", max(self.objectnav, self.ablation)) for b in BASELINES]
         for s in LANG_SPLITS:
             out += [(VISTA, LANG_ENV, s, self.lang)]
@@ -464,7 +476,7 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
         v_a = paired(v, a_ids) or []
         abl_rows = [("VISTA", v_a)]
         L.append(_metric_row(VISTA.label, v_a, ON_KEYS)[:-1] + " - | - |")
-        for a in ABLATIONS:
+        for a in val_variants():
             p = paired(load(runs, a, "val"), a_ids)
             if p is None:
                 L.append(f"| {a.label} | - | not run yet | | | | |")
