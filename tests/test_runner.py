@@ -305,7 +305,16 @@ def test_bad_input_writes_nothing(tmp_path):
         evaluate(cfg(out, preset="habitat"), episode_set=fake_episodes())
     with pytest.raises(EvalConfigError, match="--episodes"):
         evaluate(cfg(out, episodes=0), episode_set=fake_episodes())
+    with pytest.raises(EvalConfigError, match=r"--episode-ids: \['nope'\]"):
+        evaluate(cfg(out, episode_ids=["nope"]), episode_set=fake_episodes())
     assert not out.exists()
+
+
+def test_episode_ids_select_in_split_order(tmp_path):
+    eps = fake_episodes()
+    want = [eps.episodes[3]["id"], eps.episodes[1]["id"]]
+    res = evaluate(cfg(tmp_path / "run", episode_ids=want), episode_set=eps)
+    assert [r["episode_id"] for r in res.records] == [want[1], want[0]]
 
 
 def test_existing_results_need_resume_and_same_config(tmp_path):

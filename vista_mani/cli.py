@@ -90,6 +90,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         dataset_root=args.dataset_root,
         progress=not args.no_progress,
         command_line=getattr(args, "argv", None),
+        episode_ids=args.episode_ids,
     )
     try:
         res = evaluate(config)
@@ -271,6 +272,13 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         default=None,
         metavar="N",
         help="run the first N episodes in the split's fixed order (default: all)",
+    )
+    e.add_argument(
+        "--episode-ids",
+        nargs="+",
+        default=None,
+        metavar="ID",
+        help="run only these episodes (with --episodes: from that prefix)",
     )
     e.add_argument(
         "--workers",

@@ -122,6 +122,8 @@ class EvalConfig:
     dataset_root: str | None = None
     progress: bool = True
     command_line: list[str] | None = None
+    episode_ids: list[str] | None = None
+    """Run only these episodes (split order); with ``episodes``, taken from that prefix."""
 
 
 @dataclass
@@ -821,6 +823,16 @@ def prepare(config: EvalConfig, episode_set: Any = None) -> dict:
         selected = all_eps[: config.episodes]
     else:
         selected = all_eps
+    if config.episode_ids is not None:
+        want = [str(x) for x in config.episode_ids]
+        have = {str(ep["id"]) for ep in selected}
+        missing = [x for x in want if x not in have]
+        if missing:
+            raise EvalConfigError(
+                f"--episode-ids: {missing[:5]} not in split {config.split!r}"
+                + (f" (first {config.episodes} episodes)" if config.episodes else "")
+            )
+        selected = [ep for ep in selected if str(ep["id"]) in set(want)]
     for i, ep in enumerate(selected):
         for key in ("id", "object_type", "shortest_path_length"):
             if key not in ep:

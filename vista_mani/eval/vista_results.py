@@ -132,11 +132,32 @@ def run_all(runs: Path, plan: Plan, workers: int, only: list[str] | None = None)
                        resume=True, progress=True)
         )  # fmt: skip
     if plan.showcase and (not only or SHOWCASE.slug in only):
-        out = runs / SHOWCASE.slug / "val"
-        evaluate(
-            EvalConfig(out=out, env_id=ON_ENV, split="val", agent="vista", episodes=plan.showcase,
-                       workers=1, resume=True, progress=True, video=True)
-        )  # fmt: skip
+        ids = showcase_ids(runs, plan.showcase)
+        if ids:
+            evaluate(
+                EvalConfig(out=runs / SHOWCASE.slug / "val", env_id=ON_ENV, split="val",
+                           agent="vista", episode_ids=ids, workers=1, resume=True, progress=True,
+                           video=True)
+            )  # fmt: skip
+
+
+def showcase_ids(runs: Path, n: int) -> list[str]:
+    """Episodes worth reading: in split order, alternately the first success and the first failure
+    of the val VISTA run whose trace has at least one reasoning step (a frontier decision)."""
+    run = runs / VISTA.slug / "val"
+    picks: dict[bool, list[str]] = {True: [], False: []}
+    for r in load(runs, VISTA, "val"):
+        tf = run / "traces" / f"{r['episode_id']}.jsonl"
+        if tf.exists() and any(json.loads(x).get("reasoning") for x in tf.read_text().splitlines()):
+            picks[bool(r["success"])].append(r["episode_id"])
+    out: list[str] = []
+    for i in range(n):
+        for ok in (True, False) if i % 2 == 0 else (False, True):
+            cand = [x for x in picks[ok] if x not in out]
+            if cand:
+                out.append(cand[0])
+                break
+    return out
 
 
 # ----------------------------------------------------------------------------- loading
@@ -385,7 +406,10 @@ def reasoner_section(card_path: Path | None = None) -> list[str]:
         f"{pct(hf)} ({hf.get('fallbacks', 0)} unparsed answers), rules {pct(rules)}, always the first "
         f"candidate {pct(base)}. "
         + (
-            "The fine-tuned model is shipped."
+            "hf beats rules, so the fine-tuned model ships (`vista_mani/data/models/reasoner_hf/`, "
+            f"{c.get('bytes', 0) / 1e6:.1f} MB; `{c.get('use')}`). `rules` stays the default: the "
+            "margin comes from 4 held-out episodes, and the closed-loop row `VISTA reasoner=hf` "
+            "in the ablation table is the test that counts."
             if c.get("shipped")
             else "hf does not beat rules, so no LM is shipped and `rules` stays the default; the "
             "card is `vista_mani/data/models/reasoner_hf.json`."
