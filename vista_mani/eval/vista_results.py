@@ -250,7 +250,7 @@ def ablation_chart(rows: list[tuple[str, list[dict]]], rows_r2r: list[tuple[str,
         ax.set_xticks(xs, [name for name, _ in rs], rotation=20, ha="right", fontsize=8)
         ax.set_ylabel("%")
         ax.set_title(f"{title} (n = {len(rs[0][1]) if rs else 0} paired episodes)", fontsize=9)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper right", framealpha=0.9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -478,7 +478,7 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
                 f"{100 * np.mean([r['failure_mode'] == k for r in recs]):.0f}"
                 for k in ("exploration", "planning", "vision")
             )
-            L.append(_metric_row(label, recs, ON_KEYS)[:-1] + f" {fails} |")
+            L.append(_metric_row(label, recs, ON_KEYS) + f" {fails} |")
         L += [""]
         best = None
         for b in BASELINES:
@@ -499,7 +499,7 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
         ]
         v_a = paired(v, a_ids) or []
         abl_rows = [("VISTA", v_a)]
-        L.append(_metric_row(VISTA.label, v_a, ON_KEYS)[:-1] + " - | - |")
+        L.append(_metric_row(VISTA.label, v_a, ON_KEYS) + " - | - |")
         for a in val_variants():
             p = paired(load(runs, a, "val"), a_ids)
             if p is None:
@@ -508,7 +508,7 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
             abl_rows.append((a.label.replace("VISTA ", ""), p))
             d = paired_diff(p, v_a, "success")
             L.append(
-                _metric_row(a.label, p, ON_KEYS)[:-1]
+                _metric_row(a.label, p, ON_KEYS)
                 + f" {d[0]:+.1f} [{d[1]:+.1f}, {d[2]:+.1f}] | {differ(p, v_a)} of {len(p)} |"
             )
         p = paired(load(runs, COW_LEARNED, "val"), a_ids)
