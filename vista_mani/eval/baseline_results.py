@@ -109,13 +109,14 @@ def _summary(runs: Path, b: Baseline, split: str) -> dict | None:
     return json.loads(p.read_text()) if p.exists() else None
 
 
-def _ci(m: dict | None, scale: float = 100.0) -> str:
+def format_ci(m: dict | None, scale: float = 100.0, digits: int = 1) -> str:
+    """'mean [lo, hi]' of a summary entry ({"mean", "ci95"}) times ``scale``; '-' without a mean."""
     if not m or m.get("mean") is None:
         return "-"
     lo, hi = m.get("ci95") or (None, None)
-    s = f"{scale * m['mean']:.1f}"
+    s = f"{scale * m['mean']:.{digits}f}"
     if lo is not None:
-        s += f" [{scale * lo:.1f}, {scale * hi:.1f}]"
+        s += f" [{scale * lo:.{digits}f}, {scale * hi:.{digits}f}]"
     return s
 
 
@@ -148,8 +149,8 @@ def build_markdown(runs: Path, bls: list[Baseline], on_n: int, lang_n: int) -> s
             continue
         ft = s.get("failure_taxonomy", {})
         L.append(
-            f"| {b.label} | {s['episodes']} | {_ci(s['metrics']['success'])} | "
-            f"{_ci(s['metrics']['spl'])} | "
+            f"| {b.label} | {s['episodes']} | {format_ci(s['metrics']['success'])} | "
+            f"{format_ci(s['metrics']['spl'])} | "
             + " | ".join(
                 f"{100 * ft.get(k, {}).get('fraction', 0):.1f}"
                 for k in ("exploration", "planning", "vision")

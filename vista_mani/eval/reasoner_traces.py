@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vista_mani.agents.localizers.learned_data import sha256
 from vista_mani.agents.vista.reasoning import (
     STAGES,
     Candidate,
@@ -47,6 +48,7 @@ from vista_mani.agents.vista.reasoning import (
     build_prompt,
     format_response,
 )
+from vista_mani.eval.results import atomic_write_text
 
 MODELS = Path(__file__).resolve().parents[1] / "data" / "models"
 DEFAULT_SHIP = MODELS / "reasoner_hf"
@@ -61,21 +63,6 @@ class TraceError(ValueError):
 
 
 # ----------------------------------------------------------------------------- small helpers
-def _sha256(path: Path) -> str:
-    from vista_mani.agents.localizers.learned_data import sha256
-
-    return sha256(path)
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    """Write via a temp file + rename, so a crash never leaves a half-written file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _read_jsonl(path: Path) -> list[dict]:
     rows = []
     for i, line in enumerate(Path(path).read_text().splitlines(), 1):
@@ -284,8 +271,8 @@ def collect_pairs(runs: list[str | Path], progress: bool = False) -> dict:
             {
                 "run": str(run),
                 "episodes": len(episodes),
-                "episodes_sha256": _sha256(run / "episodes.jsonl"),
-                "summary_sha256": _sha256(run / "summary.json"),
+                "episodes_sha256": sha256(run / "episodes.jsonl"),
+                "summary_sha256": sha256(run / "summary.json"),
                 "git_commit": (summary.get("provenance") or {}).get("git_commit"),
                 "agent_options": (summary.get("provenance") or {}).get("agent_options"),
             }
@@ -535,8 +522,8 @@ def cli(args: argparse.Namespace) -> int:
         raise SystemExit(f"train reasoner: {e}") from e
     files = {}
     for name, rows in (("pairs_train.jsonl", train), ("pairs_heldout.jsonl", val)):
-        _write_atomic(out / name, "".join(json.dumps(r) + "\n" for r in rows))
-        files[name] = {"rows": len(rows), "sha256": _sha256(out / name)}
+        atomic_write_text(out / name, "".join(json.dumps(r) + "\n" for r in rows))
+        files[name] = {"rows": len(rows), "sha256": sha256(out / name)}
     counts = {**data["counts"], "train_pairs": len(train), "heldout_pairs": len(val),
               "heldout_episodes": len({(p["run"], p["episode_id"]) for p in val})}  # fmt: skip
     manifest = {
@@ -549,7 +536,7 @@ def cli(args: argparse.Namespace) -> int:
         "label": "candidate whose goal point is geodesically nearest the success region",
         "label_seconds": round(time.time() - t0, 2),
     }
-    _write_atomic(out / "manifest.json", json.dumps(manifest, indent=1))
+    atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=1))
     print(json.dumps(counts), file=sys.stderr)
     if args.labels_only:
         return 0
@@ -597,8 +584,8 @@ def cli(args: argparse.Namespace) -> int:
         "command": _command(args),
         "total_minutes": round((time.time() - t0) / 60, 3),
     }
-    _write_atomic(out / "metrics.json", json.dumps(card, indent=1))
-    _write_atomic(Path(args.card), json.dumps(card, indent=1))
+    atomic_write_text(out / "metrics.json", json.dumps(card, indent=1))
+    atomic_write_text(Path(args.card), json.dumps(card, indent=1))
     print(json.dumps(card["metrics_heldout"], indent=1))
     print(f"shipped={shipped} ({why}); wrote {args.card}", file=sys.stderr)
     return 0

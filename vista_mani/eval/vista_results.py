@@ -31,9 +31,14 @@ from pathlib import Path
 import numpy as np
 
 from vista_mani.envs.splits import LANG_SPLITS
-from vista_mani.eval.baseline_results import LEARNED_THRESHOLD, PUBLISHED_ROBOTHOR, Baseline
+from vista_mani.eval.baseline_results import (
+    LEARNED_THRESHOLD,
+    PUBLISHED_ROBOTHOR,
+    Baseline,
+    format_ci,
+)
 from vista_mani.eval.results import atomic_write_text, read_jsonl
-from vista_mani.eval.stats import bootstrap_ci
+from vista_mani.eval.stats import bootstrap_ci, summarize
 
 ON_ENV, LANG_ENV, R2R_ENV = "VistaObjectNav-v1", "VistaLangObjectNav-v1", "VistaR2R-v1"
 R2R_SPLIT = "val_unseen"
@@ -87,7 +92,7 @@ BASELINES = (
     Agent("random", "random", "random"),
 )  # fmt: skip
 ORACLE = Agent("oracle", "oracle [privileged]", "oracle")
-R2R_BASELINES = (COW_LEARNED, BASELINES[3], ORACLE)
+R2R_BASELINES = (COW_LEARNED, BASELINES[-1], ORACLE)  # CoW learned, random, oracle
 SHOWCASE = Agent("vista_showcase", "VISTA with --video", "vista")
 
 
@@ -175,19 +180,13 @@ def paired(base: list[dict], ids: list[str]) -> list[dict] | None:
     return [by[i] for i in ids]
 
 
-def _vals(recs: list[dict], key: str) -> np.ndarray:
-    v = [r.get(key) for r in recs]
-    return np.asarray([float(x) for x in v if x is not None and np.isfinite(float(x))])
-
-
 def est(recs: list[dict], key: str, scale: float = 1.0, digits: int = 1) -> str:
     """'mean [lo, hi]' (95 % bootstrap) of a metric over records; '-' when there is none."""
-    x = _vals(recs, key)
-    if x.size == 0:
-        return "-"
-    lo, hi = bootstrap_ci(x)
-    f = f"{{:.{digits}f}}"
-    return f"{f.format(scale * x.mean())} [{f.format(scale * lo)}, {f.format(scale * hi)}]"
+    return format_ci(summarize(recs, [key])["metrics"][key], scale, digits)
+
+
+def success_pct(recs: list[dict]) -> float:
+    return 100 * float(np.mean([bool(r["success"]) for r in recs]))
 
 
 def paired_diff(
@@ -223,6 +222,14 @@ def bucket_of(length: float) -> str:
 BUCKET_NAMES = [bucket_of(lo) for lo, _ in BUCKETS]
 
 
+def by_bucket(recs: list[dict]) -> dict[str, list[dict]]:
+    """Records per shortest-path-length bucket (every bucket present, possibly empty)."""
+    out: dict[str, list[dict]] = {b: [] for b in BUCKET_NAMES}
+    for r in recs:
+        out[bucket_of(float(r["shortest_path_length"]))].append(r)
+    return out
+
+
 # ----------------------------------------------------------------------------- figures
 def ablation_chart(rows: list[tuple[str, list[dict]]], rows_r2r: list[tuple[str, list[dict]]],
                    path: Path) -> None:  # fmt: skip
@@ -239,9 +246,9 @@ def ablation_chart(rows: list[tuple[str, list[dict]]], rows_r2r: list[tuple[str,
         for j, (key, colour) in enumerate((("success", "#3465a4"), ("spl", "#f57900"))):
             means, errs = [], [[], []]
             for _, recs in rs:
-                x = 100 * _vals(recs, key)
-                lo, hi = bootstrap_ci(x) if x.size else (0.0, 0.0)
-                m = float(x.mean()) if x.size else 0.0
+                e = summarize(recs, [key])["metrics"][key]
+                m = 100 * e["mean"] if e["mean"] is not None else 0.0
+                lo, hi = (100 * c for c in e["ci95"]) if e["ci95"] else (0.0, 0.0)
                 means.append(m)
                 errs[0].append(max(0.0, m - lo))
                 errs[1].append(max(0.0, hi - m))
@@ -266,10 +273,7 @@ def length_plot(rows: list[tuple[str, list[dict]]], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(6.5, 3.8))
     for name, recs in rows:
-        ys = []
-        for b in BUCKET_NAMES:
-            sub = [r for r in recs if bucket_of(float(r["shortest_path_length"])) == b]
-            ys.append(100 * float(np.mean([bool(r["success"]) for r in sub])) if sub else np.nan)
+        ys = [success_pct(sub) if sub else np.nan for sub in by_bucket(recs).values()]
         ax.plot(BUCKET_NAMES, ys, marker="o", label=name)
     ax.set_xlabel("shortest path length (val ObjectNav)")
     ax.set_ylabel("success rate (%)")
@@ -468,11 +472,9 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
     else:
         L += ["| agent | n | SR | SPL | NE | TL | exploration / planning / vision fail |",
               "|---|---|---|---|---|---|---|"]  # fmt: skip
-        rows = [(VISTA.label, v)]
-        for b in BASELINES:
-            p = paired(load(runs, b, "val"), ids)
-            if p is not None:
-                rows.append((b.label, p))
+        base_val = {b.slug: paired(load(runs, b, "val"), ids) for b in BASELINES}
+        rows = [(VISTA.label, v)] + [(b.label, base_val[b.slug]) for b in BASELINES
+                                     if base_val[b.slug] is not None]  # fmt: skip
         for label, recs in rows:
             fails = " / ".join(
                 f"{100 * np.mean([r['failure_mode'] == k for r in recs]):.0f}"
@@ -480,15 +482,11 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
             )
             L.append(_metric_row(label, recs, ON_KEYS) + f" {fails} |")
         L += [""]
-        best = None
         for b in BASELINES:
-            p = paired(load(runs, b, "val"), ids)
+            p = base_val[b.slug]
             if p is None or privileged(b) or b.agent == "random":
                 continue
-            d = paired_diff(v, p, "success")
-            L.append("- " + verdict(d, f"VISTA - {b.label}, SR"))
-            if best is None or np.mean(_vals(p, "success")) > np.mean(_vals(best[1], "success")):
-                best = (b, p)
+            L.append("- " + verdict(paired_diff(v, p, "success"), f"VISTA - {b.label}, SR"))
         L += [""]
         # ---- ablations
         a_ids = ids[: plan.ablation]
@@ -500,8 +498,9 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
         v_a = paired(v, a_ids) or []
         abl_rows = [("VISTA", v_a)]
         L.append(_metric_row(VISTA.label, v_a, ON_KEYS) + " - | - |")
+        abl_val = {a.slug: paired(load(runs, a, "val"), a_ids) for a in val_variants()}
         for a in val_variants():
-            p = paired(load(runs, a, "val"), a_ids)
+            p = abl_val[a.slug]
             if p is None:
                 L.append(f"| {a.label} | - | not run yet | | | | |")
                 continue
@@ -511,7 +510,7 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
                 _metric_row(a.label, p, ON_KEYS)
                 + f" {d[0]:+.1f} [{d[1]:+.1f}, {d[2]:+.1f}] | {differ(p, v_a)} of {len(p)} |"
             )
-        p = paired(load(runs, COW_LEARNED, "val"), a_ids)
+        p = paired(base_val[COW_LEARNED.slug] or [], a_ids)
         if p is not None:
             abl_rows.append(("CoW learned", p))
         L += [""]
@@ -525,8 +524,8 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
         # ---- per category
         L += ["### Per category (val ObjectNav, SR %)", ""]
         cats = sorted({r["target_category"] for r in v})
-        cols = [(VISTA.label, v)] + [(b.slug, paired(load(runs, b, "val"), ids)) for b in BASELINES]
-        cols = [(n_, r) for n_, r in cols if r is not None]
+        cols = [(VISTA.label, v)] + [(b.slug, base_val[b.slug]) for b in BASELINES
+                                     if base_val[b.slug] is not None]  # fmt: skip
         L += [
             "| category | " + " | ".join(n_ for n_, _ in cols) + " |",
             "|---|" + "---|" * len(cols),
@@ -535,26 +534,19 @@ def build_markdown(runs: Path, plan: Plan, docs: Path) -> str:
             cells = []
             for _, recs in cols:
                 sub = [r for r in recs if r["target_category"] == c]
-                cells.append(
-                    f"{100 * np.mean([bool(r['success']) for r in sub]):.0f} (n={len(sub)})"
-                )
+                cells.append(f"{success_pct(sub):.0f} (n={len(sub)})")
             L.append(f"| {c} | " + " | ".join(cells) + " |")
         L += [""]
         # ---- path-length buckets
         L += ["### Success versus shortest-path length (val ObjectNav, SR % (n))", ""]
-        len_rows = [(VISTA.label, v)] + [(b.label, r) for b in BASELINES
-                                         if (r := paired(load(runs, b, "val"), ids)) is not None]  # fmt: skip
-        len_rows += [(a.label, r) for a in ABLATIONS if (r := paired(load(runs, a, "val"), a_ids))]
+        len_rows = list(rows)  # VISTA and the baselines
+        len_rows += [(a.label, abl_val[a.slug]) for a in ABLATIONS if abl_val[a.slug]]
         L += ["| agent | " + " | ".join(BUCKET_NAMES) + " |", "|---|" + "---|" * len(BUCKET_NAMES)]
         for name, recs in len_rows:
-            cells = []
-            for b in BUCKET_NAMES:
-                sub = [r for r in recs if bucket_of(float(r["shortest_path_length"])) == b]
-                cells.append(
-                    f"{100 * np.mean([bool(r['success']) for r in sub]):.0f} ({len(sub)})"
-                    if sub
-                    else "-"
-                )
+            cells = [
+                f"{success_pct(sub):.0f} ({len(sub)})" if sub else "-"
+                for sub in by_bucket(recs).values()
+            ]
             L.append(f"| {name} | " + " | ".join(cells) + " |")
         length_plot(len_rows, fig_dir / "vista_success_vs_path_length.png")
         L += ["", "![success versus path length](figures/vista_success_vs_path_length.png)", ""]

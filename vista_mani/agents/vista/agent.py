@@ -20,7 +20,8 @@ Per step (all from the agent's own sensors; nothing privileged):
    halved, so only pixels both support reach the localizer's threshold (``filter=false``: L_t alone).
 4. **Reasoning**: while exploring, the reasoner chooses among the four nearest frontiers (the
    candidates A-D) from textual/numeric cues (the peak of A_t and of the text localizer's map in
-   each direction, commonsense evidence, distance, continuity); its distribution orders the frontiers, and its entropy feeds u_t.
+   each direction, commonsense evidence, distance, continuity); its distribution orders the
+   frontiers, and its entropy feeds u_t.
 5. The CoW stack turns the choice into discrete actions: exploit and Stop as in ``cow``.
 
 Ablations: ``imagination=false`` (filter with the imagined inputs blanked), ``filter=false``,
@@ -231,6 +232,7 @@ class VistaPolicy(CowPolicy):
         self._mode = "dynamic"
         self._caption = ""
         self._amap: np.ndarray | None = None
+        self._attention_text = ""
         self._L: np.ndarray | None = None
         self._reasoning_input: ReasoningInput | None = None
         self._candidates_xy: list[tuple[float, float]] = []
@@ -256,7 +258,7 @@ class VistaPolicy(CowPolicy):
         lines = [
             f"mode {r.get('mode')} u={r.get('u')} s={r.get('s')} | {r.get('agent_mode')}",
             f"caption: {self._caption}" if self._caption else "caption: -",
-            getattr(self, "_attention_text", ""),
+            self._attention_text,
         ]
         if r.get("reasoning"):
             lines += [ln for ln in r["reasoning"].splitlines()]
