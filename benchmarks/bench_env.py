@@ -33,7 +33,7 @@ def main() -> None:
     from mani_skill.utils.wrappers import CPUGymWrapper
 
     import vista_mani.envs  # noqa: F401
-    from vista_mani.envs.episodes import load_split
+    from vista_mani.envs.episodes.io import load_split
 
     eps = load_split(args.split).episodes
     t0 = time.perf_counter()

@@ -45,7 +45,7 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(args.threads)
-    from vista_mani.eval.runner import EvalConfig, evaluate
+    from vista_mani.eval.run.runner import EvalConfig, evaluate
 
     root = Path(args.out or tempfile.mkdtemp(prefix="bench_vista_"))
     rows = {}

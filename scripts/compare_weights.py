@@ -18,7 +18,9 @@ from pathlib import Path
 
 import torch
 
-OUT = Path(__file__).resolve().parents[1] / "vista_mani" / "data" / "models" / "reproductions.json"
+from vista_mani.paths import model_file
+
+OUT = model_file("reproductions.json")
 
 
 def state_of(path: str) -> dict:

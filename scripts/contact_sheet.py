@@ -29,9 +29,9 @@ def main() -> None:
     from mani_skill.utils.wrappers import CPUGymWrapper
 
     import vista_mani.envs  # noqa: F401
-    from vista_mani.envs import splits
     from vista_mani.envs.geometry import scene_geometry
-    from vista_mani.envs.scenes import get_scene
+    from vista_mani.envs.scenes import splits
+    from vista_mani.envs.scenes.catalog import get_scene
 
     env = CPUGymWrapper(
         gym.make("VistaObjectNav-v1", split=args.split, width=args.size, height=args.size)

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vista_mani.agents.localizers import learned_data as ld
-from vista_mani.agents.localizers.learned_train import text_embeddings
+from vista_mani.offline import localizer_data as ld
+from vista_mani.offline.localizer_train import text_embeddings
 
 
 def main() -> None:

@@ -19,7 +19,7 @@ def render_parts(parts, size: int = 256, dist: float = 1.4, azim: float = 0.6, e
     """Lambert-shaded uint8 RGB image (size x size) of ``parts`` (object frame, z up)."""
     import open3d as o3d
 
-    from vista_mani.envs.meshes import part_triangles
+    from vista_mani.envs.scenes.assets.meshes import part_triangles
 
     scene = o3d.t.geometry.RaycastingScene()
     colours = {}
@@ -79,9 +79,9 @@ def main() -> None:
 
     import cv2
 
-    from vista_mani.envs.meshes import instance_local_bounds
-    from vista_mani.envs.scene_spec import Instance
-    from vista_mani.envs.uncommon import UNCOMMON_CATEGORIES, build_uncommon
+    from vista_mani.envs.scenes.assets.meshes import instance_local_bounds
+    from vista_mani.envs.scenes.assets.uncommon import UNCOMMON_CATEGORIES, build_uncommon
+    from vista_mani.envs.scenes.spec import Instance
 
     tiles = []
     for i, cat in enumerate(UNCOMMON_CATEGORIES):

@@ -7,7 +7,7 @@ in the left room, hidden behind a free-standing panel (x 1.0-1.1, y 0.2-1.6, 2 m
 
 from __future__ import annotations
 
-from vista_mani.envs.scene_spec import Instance, Part, Room, SceneSpec
+from vista_mani.envs.scenes.spec import Instance, Part, Room, SceneSpec
 
 
 def _box(sx, sy, sz, pos, color=(0.8, 0.8, 0.8, 1.0)):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from vista_mani.eval import baseline_results as BR
+from vista_mani.eval.pages import baselines as BR
 
 
 def _summary(sr, spl, n, cats=None):

@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from vista_mani.agents.commonsense import CommonsenseError, CommonsenseScorer, load_stats
-from vista_mani.agents.frontier import Frontier, FrontierContext
-from vista_mani.agents.mapping import Pose2D
+from vista_mani.agents.nav.commonsense import CommonsenseError, CommonsenseScorer, load_stats
+from vista_mani.agents.nav.frontier import Frontier, FrontierContext
+from vista_mani.agents.nav.mapping import Pose2D
 
 
 class _MaskLandmarks:

@@ -11,10 +11,10 @@ import pytest
 from test_mapping import BoxWorld
 
 from vista_mani.agents.api import PolicyOptionError, TaskSpec, coerce_options
-from vista_mani.agents.cow import CowPolicy
 from vista_mani.agents.localizers import base as loc_base
 from vista_mani.agents.localizers.base import Localizer, LocalizerError
-from vista_mani.agents.mapping import (
+from vista_mani.agents.nav.cow import CowPolicy
+from vista_mani.agents.nav.mapping import (
     LOOK_DOWN,
     LOOK_UP,
     MOVE_AHEAD,
@@ -39,7 +39,7 @@ PRESET = {
     "agent_radius": 0.18,
     "success_distance": 1.0,
 }
-SPEC = "vista_mani.agents.cow:CowPolicy"
+SPEC = "vista_mani.agents.nav.cow:CowPolicy"
 
 
 def task(seed: int = 7, episode_id: str = "ep") -> TaskSpec:
@@ -111,10 +111,10 @@ def test_localizer_path_reaches_model_loading_localizers(mask_localizer):
 
 
 def test_commonsense_without_a_scorer_is_a_clear_error(monkeypatch):
-    monkeypatch.setitem(sys.modules, "vista_mani.agents.commonsense", None)  # import fails
+    monkeypatch.setitem(sys.modules, "vista_mani.agents.nav.commonsense", None)  # import fails
     with pytest.raises(PolicyOptionError, match="commonsense"):
         CowPolicy(commonsense=True)
-    monkeypatch.setitem(sys.modules, "vista_mani.agents.commonsense", types.ModuleType("empty"))
+    monkeypatch.setitem(sys.modules, "vista_mani.agents.nav.commonsense", types.ModuleType("empty"))
     with pytest.raises(PolicyOptionError, match="make_frontier_scorer"):
         CowPolicy(commonsense=True)
 
@@ -133,9 +133,9 @@ def test_commonsense_scorer_is_plugged_in(monkeypatch):
             calls["score"] += 1
             return [-f.distance for f in frontiers]
 
-    mod = types.ModuleType("vista_mani.agents.commonsense")
+    mod = types.ModuleType("vista_mani.agents.nav.commonsense")
     mod.make_frontier_scorer = Scorer
-    monkeypatch.setitem(sys.modules, "vista_mani.agents.commonsense", mod)
+    monkeypatch.setitem(sys.modules, "vista_mani.agents.nav.commonsense", mod)
     p = CowPolicy(commonsense=True)
     w = BoxWorld(room=(-1.0, -1.0, 5.0, 1.0), boxes=((1.2, -1.0, 0.0, 1.4, 0.3, 1.5), (4.0, -0.1, 0.0, 4.2, 0.1, 0.5)), target=1)  # fmt: skip
     actions, pose, _ = run_episode(p, w)
@@ -256,7 +256,7 @@ def test_blocked_moves_are_recovered():
 
 @pytest.mark.render
 def test_runs_through_the_runner_on_mini(tmp_path):
-    from vista_mani.eval.runner import EvalConfig, evaluate
+    from vista_mani.eval.run.runner import EvalConfig, evaluate
 
     res = evaluate(
         EvalConfig(

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import struct
 
-from vista_mani.envs.episodes import load_split
-from vista_mani.eval import dataset_stats as DS
+from vista_mani.envs.episodes.io import load_split
+from vista_mani.eval.pages import datasets as DS
 
 PNG_SIG = b"\x89PNG\r\n\x1a\n"
 

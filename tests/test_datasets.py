@@ -6,12 +6,12 @@ import json
 import numpy as np
 import pytest
 
-from vista_mani.envs import splits
-from vista_mani.envs.dataset_gen import EPISODES_PER_CATEGORY, scene_episodes, verify
-from vista_mani.envs.episodes import EpisodeError, load_manifest, load_split, write_split
+from vista_mani.envs.episodes.gen.objectnav import EPISODES_PER_CATEGORY, scene_episodes, verify
+from vista_mani.envs.episodes.io import EpisodeError, load_manifest, load_split, write_split
 from vista_mani.envs.geometry import goal_field, scene_geometry
-from vista_mani.envs.scene_gen import generate_scene
-from vista_mani.envs.scene_spec import TARGET_CATEGORIES
+from vista_mani.envs.scenes import splits
+from vista_mani.envs.scenes.gen.generate import generate_scene
+from vista_mani.envs.scenes.spec import TARGET_CATEGORIES
 
 
 def test_manifest_hashes_match_files():

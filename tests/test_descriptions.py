@@ -9,10 +9,14 @@ import numpy as np
 import pytest
 
 from tests.handmade import handmade_scene
-from vista_mani.envs import descriptions as d
-from vista_mani.envs.descriptions import DescriptionError, check_description, parse_description
-from vista_mani.envs.scene_spec import Part, SceneSpec
-from vista_mani.envs.uncommon import UNCOMMON_DESCRIPTIONS, UNCOMMON_PALETTES
+from vista_mani.envs.episodes.language import descriptions as d
+from vista_mani.envs.episodes.language.descriptions import (
+    DescriptionError,
+    check_description,
+    parse_description,
+)
+from vista_mani.envs.scenes.assets.uncommon import UNCOMMON_DESCRIPTIONS, UNCOMMON_PALETTES
+from vista_mani.envs.scenes.spec import Part, SceneSpec
 
 
 def _norm(c):

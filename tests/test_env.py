@@ -14,7 +14,7 @@ def env():
     from mani_skill.utils.wrappers import CPUGymWrapper
 
     import vista_mani.envs  # noqa: F401
-    from vista_mani.envs.scenes import register_scene
+    from vista_mani.envs.scenes.catalog import register_scene
 
     register_scene(handmade_scene())
     e = CPUGymWrapper(gym.make("VistaObjectNav-v1", privileged=True, episodes=[handmade_episode()]))
@@ -94,7 +94,7 @@ def test_no_segmentation_without_privilege():
     from mani_skill.utils.wrappers import CPUGymWrapper
 
     import vista_mani.envs  # noqa: F401
-    from vista_mani.envs.scenes import register_scene
+    from vista_mani.envs.scenes.catalog import register_scene
 
     register_scene(handmade_scene())
     e = CPUGymWrapper(gym.make("VistaObjectNav-v1", episodes=[handmade_episode()]))
@@ -108,7 +108,7 @@ def test_no_segmentation_without_privilege():
 
 
 def test_reconfigure_only_when_scene_changes(env):
-    from vista_mani.envs.scenes import register_scene
+    from vista_mani.envs.scenes.catalog import register_scene
 
     register_scene(handmade_scene("hand_001"))
     _, info = env.reset(seed=0, options={"episode": handmade_episode()})

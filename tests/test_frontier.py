@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from vista_mani.agents.frontier import (
+from vista_mani.agents.nav.frontier import (
     FrontierContext,
     FrontierExplorer,
     PlanGrid,
@@ -19,7 +19,7 @@ from vista_mani.agents.frontier import (
     disc_mask,
     find_frontiers,
 )
-from vista_mani.agents.mapping import MOVE_AHEAD, MapConfig, OccupancyMap, Pose2D, apply_action
+from vista_mani.agents.nav.mapping import MOVE_AHEAD, MapConfig, OccupancyMap, Pose2D, apply_action
 
 
 def hand_map(free_rects=(), wall_rects=(), size_m: float = 8.0) -> OccupancyMap:

@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from vista_mani.eval import imagination_data as ID
+from vista_mani.offline import imagination_data as ID
 
 CAPTION = re.compile(r"^an? [a-z ]+( with an? [A-Za-z ]+( and an? [A-Za-z ]+)?)?$")
 
@@ -23,7 +23,7 @@ def test_caption_grammar():
 
 
 def test_object_captions_of_a_real_scene():
-    from vista_mani.envs.scenes import get_scene
+    from vista_mani.envs.scenes.catalog import get_scene
 
     scene = get_scene("train_003")
     seg = np.zeros((4, 4), np.int32)

@@ -5,7 +5,7 @@ import re
 import numpy as np
 import pytest
 
-from vista_mani.envs.instructions import (
+from vista_mani.envs.episodes.language.instructions import (
     DOOR,
     GOAL,
     MAX_WORDS,
@@ -26,8 +26,8 @@ from vista_mani.envs.instructions import (
     turn_angle,
     word_count,
 )
-from vista_mani.envs.routes import Route, sample_routes
-from vista_mani.envs.scene_gen import generate_scene
+from vista_mani.envs.episodes.language.routes import Route, sample_routes
+from vista_mani.envs.scenes.gen.generate import generate_scene
 
 SCENES = ("val_000", "train_000")
 

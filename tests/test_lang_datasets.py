@@ -7,13 +7,13 @@ from collections import Counter
 
 import pytest
 
-from vista_mani.envs import descriptions as d
-from vista_mani.envs import lang_dataset as ld
-from vista_mani.envs.episodes import load_manifest, load_split
-from vista_mani.envs.lang_scenes import VariantError, split_variant_id, variant_scene
-from vista_mani.envs.scene_gen import generate_scene
-from vista_mani.envs.scene_spec import TARGET_CATEGORIES
-from vista_mani.envs.uncommon import UNCOMMON_CATEGORIES
+from vista_mani.envs.episodes.gen import langobjectnav as ld
+from vista_mani.envs.episodes.io import load_manifest, load_split
+from vista_mani.envs.episodes.language import descriptions as d
+from vista_mani.envs.scenes.assets.uncommon import UNCOMMON_CATEGORIES
+from vista_mani.envs.scenes.gen.generate import generate_scene
+from vista_mani.envs.scenes.spec import TARGET_CATEGORIES
+from vista_mani.envs.scenes.variants import VariantError, split_variant_id, variant_scene
 
 VAL_SPLITS = ld.LANG_SPLITS
 TRAIN_SPLITS = tuple(f"train_{s}" for s in ld.LANG_SPLITS)

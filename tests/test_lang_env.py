@@ -10,9 +10,9 @@ import gymnasium as gym
 import pytest
 
 import vista_mani.envs  # noqa: F401  (registers the environments)
-from vista_mani.envs import lang_dataset as ld
 from vista_mani.envs.actions import STOP
-from vista_mani.envs.episodes import load_split
+from vista_mani.envs.episodes.gen import langobjectnav as ld
+from vista_mani.envs.episodes.io import load_split
 
 
 @pytest.mark.render
@@ -37,7 +37,7 @@ def test_wrong_split_name_is_named():
 
 @pytest.mark.render
 def test_oracle_succeeds_on_mini_via_runner(tmp_path):
-    from vista_mani.eval.runner import EvalConfig, evaluate
+    from vista_mani.eval.run.runner import EvalConfig, evaluate
 
     res = evaluate(
         EvalConfig(out=tmp_path / "run", env_id="VistaLangObjectNav-v1", split="mini",

@@ -7,7 +7,6 @@ import pytest
 import torch
 
 from vista_mani.agents.localizers import LocalizerError, make_localizer
-from vista_mani.agents.localizers import learned_data as ld
 from vista_mani.agents.localizers.learned import (
     LearnedLocalizer,
     ModelConfig,
@@ -16,7 +15,8 @@ from vista_mani.agents.localizers.learned import (
     load_weights,
     save_weights,
 )
-from vista_mani.agents.localizers.learned_train import (
+from vista_mani.offline import localizer_data as ld
+from vista_mani.offline.localizer_train import (
     BINS,
     PairData,
     best_threshold,

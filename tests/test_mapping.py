@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from vista_mani.agents.mapping import (
+from vista_mani.agents.nav.mapping import (
     LOOK_DOWN,
     MOVE_AHEAD,
     ROTATE_LEFT,

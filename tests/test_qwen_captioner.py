@@ -16,7 +16,7 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("transformers")
 
-from vista_mani.agents.vista.qwen_captioner import (  # noqa: E402
+from vista_mani.agents.vista.captions.qwen import (  # noqa: E402
     CaptionerError,
     ImageOnlyQwen2VLProcessor,
     QwenVLCaptioner,

@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vista_mani.envs import r2r_dataset as D
-from vista_mani.envs import routes
-from vista_mani.envs.episodes import EpisodeError, load_manifest, load_split
+from vista_mani.envs.episodes.gen import r2r as D
+from vista_mani.envs.episodes.io import EpisodeError, load_manifest, load_split
+from vista_mani.envs.episodes.language import routes
 
 SCENE = "val_000"
 
@@ -44,7 +44,7 @@ def test_mini_is_the_val_unseen_prefix(mini):
 
 
 def test_splits_are_disjoint_and_on_their_scenes():
-    from vista_mani.envs import splits
+    from vista_mani.envs.scenes import splits
 
     seen = {}
     for split in ("train", "val_seen", "val_unseen", "test"):
@@ -94,7 +94,7 @@ def test_geometric_oracle_wins_mini_and_follows_the_reference(mini):
 
 def test_distance_to_goal_is_geodesic(mini):
     from vista_mani.envs.geometry import scene_geometry
-    from vista_mani.envs.scene_gen import generate_scene
+    from vista_mani.envs.scenes.gen.generate import generate_scene
 
     ep = mini.episodes[0]
     geom = scene_geometry(generate_scene(ep["scene"]).to_json(), 0.18, 0.88)
@@ -161,7 +161,7 @@ def test_stop_far_from_goal_fails(mini):
 
 @pytest.mark.render
 def test_oracle_succeeds_on_mini_via_runner(tmp_path, mini):
-    from vista_mani.eval.runner import EvalConfig, evaluate
+    from vista_mani.eval.run.runner import EvalConfig, evaluate
 
     res = evaluate(
         EvalConfig(

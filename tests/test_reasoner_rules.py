@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import math
 
-from vista_mani.agents.goal_grounding import ground_instruction
-from vista_mani.agents.vista.reasoner_rules import RulesReasoner
-from vista_mani.agents.vista.reasoning import STAGES, Candidate, ReasoningInput
+from vista_mani.agents.nav.goal_grounding import ground_instruction
+from vista_mani.agents.vista.reasoning.base import STAGES, Candidate, ReasoningInput
+from vista_mani.agents.vista.reasoning.rules import RulesReasoner
 
 
 def _inp(evidence_a: float) -> ReasoningInput:

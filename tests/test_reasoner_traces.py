@@ -20,14 +20,14 @@ pytest.importorskip("torch")
 pytest.importorskip("transformers")
 pytest.importorskip("peft")
 
-from vista_mani.agents.vista.reasoning import (  # noqa: E402
+from vista_mani.agents.vista.reasoning.base import (  # noqa: E402
     STAGES,
     Candidate,
     ReasoningInput,
     build_prompt,
     parse_response,
 )
-from vista_mani.eval import reasoner_traces as rt  # noqa: E402
+from vista_mani.offline import reasoner_traces as rt  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

@@ -26,15 +26,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("transformers")
 pytest.importorskip("peft")
 
-from vista_mani.agents.vista.reasoner_hf import (  # noqa: E402
-    HFReasoner,
-    build_tiny_llama,
-    evaluate_choices,
-    finetune_lora,
-    render_chat,
-)
-from vista_mani.agents.vista.reasoner_openai import OpenAIReasoner  # noqa: E402
-from vista_mani.agents.vista.reasoning import (  # noqa: E402
+from vista_mani.agents.vista.reasoning.base import (  # noqa: E402
     STAGES,
     STOP,
     SYSTEM,
@@ -46,6 +38,15 @@ from vista_mani.agents.vista.reasoning import (  # noqa: E402
     format_response,
     parse_response,
 )
+from vista_mani.agents.vista.reasoning.hf import (  # noqa: E402
+    HFReasoner,
+    build_tiny_llama,
+    evaluate_choices,
+    finetune_lora,
+    render_chat,
+)
+from vista_mani.agents.vista.reasoning.openai_client import OpenAIReasoner  # noqa: E402
+from vista_mani.paths import MODELS_DIR  # noqa: E402
 
 TRACE = {
     "goal grounding": "the red mug is on the kitchen counter",
@@ -301,7 +302,7 @@ def test_openai_errors_raise_with_url(server: str) -> None:
 def test_shipped_reasoner_card_matches_the_files() -> None:
     """The card of `vista-mani train reasoner` says whether an LM ships; if it does, the shipped
     base + adapter load and answer with a distribution over the candidates."""
-    models = Path(__file__).resolve().parents[1] / "vista_mani" / "data" / "models"
+    models = MODELS_DIR
     card = json.loads((models / "reasoner_hf.json").read_text())
     ship_dir = models / "reasoner_hf"
     if not card["shipped"]:

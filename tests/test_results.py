@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vista_mani.eval import results as R
-from vista_mani.eval.report import build_report, write_report
+from vista_mani.eval.pages.report import build_report, write_report
 
 
 def rec(i, success=True, cat="Mug", dtg=0.5, term=None, mode=None):

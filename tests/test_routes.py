@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-from vista_mani.envs.episodes import validate_episode
-from vista_mani.envs.geometry import scene_geometry
-from vista_mani.envs.routes import (
+from vista_mani.envs.episodes.io import validate_episode
+from vista_mani.envs.episodes.language.routes import (
     CAMERA_HEIGHT,
     LANDMARK_DISTANCE,
     MAX_LENGTH,
@@ -19,7 +18,8 @@ from vista_mani.envs.routes import (
     scene_routes,
     side_of,
 )
-from vista_mani.envs.scene_gen import generate_scene
+from vista_mani.envs.geometry import scene_geometry
+from vista_mani.envs.scenes.gen.generate import generate_scene
 
 SCENES = ("val_000", "train_000")
 

@@ -19,7 +19,7 @@ import pytest
 
 from vista_mani.agents import BasePolicy
 from vista_mani.eval import results as R
-from vista_mani.eval.runner import EvalConfig, EvalConfigError, episode_seed, evaluate
+from vista_mani.eval.run.runner import EvalConfig, EvalConfigError, episode_seed, evaluate
 
 ACTIONS = ("MoveAhead", "RotateLeft", "RotateRight", "LookUp", "LookDown", "Stop")
 
@@ -371,7 +371,7 @@ def test_worker_crash_is_reported_and_run_goes_on(tmp_path, capfd):
 
 
 def test_worker_start_failure_is_an_error(tmp_path):
-    from vista_mani.eval.runner import WorkerStartError
+    from vista_mani.eval.run.runner import WorkerStartError
 
     with pytest.raises(WorkerStartError, match="could not start"):
         evaluate(
@@ -388,7 +388,7 @@ MINI_N = 4
 
 def _real_env_or_skip():
     """The committed mini split; a missing data set is a failure, not a skip."""
-    from vista_mani.envs.episodes import load_split
+    from vista_mani.envs.episodes.io import load_split
 
     return load_split("mini")
 
@@ -454,7 +454,7 @@ def test_real_bad_policies_do_not_kill_run(tmp_path):
 
 
 def _write_fake_split(root: Path, n=4):
-    from vista_mani.envs.episodes import write_split
+    from vista_mani.envs.episodes.io import write_split
 
     write_split(root / "objectnav" / "val.jsonl.gz", fake_episodes(n=n).episodes)
 
@@ -552,12 +552,12 @@ def test_cli_datasets_delegate(monkeypatch):
     from vista_mani.cli import main
 
     seen = {}
-    fake = types.ModuleType("vista_mani.envs.dataset_gen")
+    fake = types.ModuleType("vista_mani.envs.episodes.gen.objectnav")
     fake.generate_cli = lambda args: (
         seen.setdefault("gen", (args.splits, args.root, args.workers)) and 0
     )
     fake.verify_cli = lambda args: 1
-    monkeypatch.setitem(sys.modules, "vista_mani.envs.dataset_gen", fake)
+    monkeypatch.setitem(sys.modules, "vista_mani.envs.episodes.gen.objectnav", fake)
     assert (
         main(
             [

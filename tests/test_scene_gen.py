@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from vista_mani.envs import furniture as fur
-from vista_mani.envs import meshes, scene_gen, splits, styles, textures
-from vista_mani.envs.scene_gen import (
+from vista_mani.envs.scenes import splits, styles
+from vista_mani.envs.scenes.assets import furniture as fur
+from vista_mani.envs.scenes.assets import meshes, textures
+from vista_mani.envs.scenes.gen import generate as scene_gen
+from vista_mani.envs.scenes.gen.generate import (
     AGENT_RADIUS,
     FLOOR_TARGET_GAP,
     PLACEMENT_PRIORS,
@@ -19,7 +21,7 @@ from vista_mani.envs.scene_gen import (
     rect_inside,
     rects_overlap,
 )
-from vista_mani.envs.scene_spec import (
+from vista_mani.envs.scenes.spec import (
     FURNITURE_TYPES,
     ROOM_TYPES,
     TARGET_CATEGORIES,
@@ -328,7 +330,7 @@ def test_primitive_geometry_matches_size():
 
 def test_objects_base_and_variation():
     rng = np.random.default_rng(0)
-    from vista_mani.envs.objects import build_target
+    from vista_mani.envs.scenes.assets.objects import build_target
 
     for cat in TARGET_CATEGORIES:
         heights = set()

@@ -16,8 +16,8 @@ torch = pytest.importorskip("torch")
 diffusers = pytest.importorskip("diffusers")
 pytest.importorskip("peft")
 
-from vista_mani.agents.vista.imagination import ImaginationError, make_imaginer  # noqa: E402
-from vista_mani.agents.vista.sd15 import SD15Imaginer  # noqa: E402
+from vista_mani.agents.vista.imagination.base import ImaginationError, make_imaginer  # noqa: E402
+from vista_mani.agents.vista.imagination.sd15 import SD15Imaginer  # noqa: E402
 
 SIZE = 32
 

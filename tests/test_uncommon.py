@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vista_mani.envs.meshes import instance_local_bounds
-from vista_mani.envs.scene_spec import FURNITURE_TYPES, ROOM_TYPES, TARGET_CATEGORIES, Instance
-from vista_mani.envs.uncommon import (
+from vista_mani.envs.scenes.assets.meshes import instance_local_bounds
+from vista_mani.envs.scenes.assets.uncommon import (
     UNCOMMON_CATEGORIES,
     UNCOMMON_DESCRIPTIONS,
     UNCOMMON_PALETTES,
     UNCOMMON_PLACEMENT,
     build_uncommon,
 )
+from vista_mani.envs.scenes.spec import FURNITURE_TYPES, ROOM_TYPES, TARGET_CATEGORIES, Instance
 
 SIZES = ("small", "medium", "large")
 SEEDS = (0, 1, 2, 7, 42)

@@ -13,13 +13,13 @@ pytest.importorskip("diffusers")
 
 from vista_mani.agents.api import PolicyOptionError  # noqa: E402
 from vista_mani.agents.registry import policy_is_privileged  # noqa: E402
-from vista_mani.agents.vista import diffusion as D  # noqa: E402
-from vista_mani.agents.vista import paf as P  # noqa: E402
 from vista_mani.agents.vista.agent import (  # noqa: E402
     VistaPolicy,
     describe_attention,
     direction_peak,
 )
+from vista_mani.agents.vista.imagination import diffusion as D  # noqa: E402
+from vista_mani.agents.vista.models import paf as P  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

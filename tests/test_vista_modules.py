@@ -16,14 +16,14 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("diffusers")
 
-from vista_mani.agents.vista import diffusion as D  # noqa: E402
-from vista_mani.agents.vista import paf as P  # noqa: E402
-from vista_mani.agents.vista.imagination import (  # noqa: E402
+from vista_mani.agents.vista.imagination import diffusion as D  # noqa: E402
+from vista_mani.agents.vista.imagination.base import (  # noqa: E402
     CachedImaginer,
     ImaginationError,
     make_imaginer,
 )
-from vista_mani.agents.vista.resnet import ResNet18, load_torchvision_weights  # noqa: E402
+from vista_mani.agents.vista.models import paf as P  # noqa: E402
+from vista_mani.agents.vista.models.resnet import ResNet18, load_torchvision_weights  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -141,7 +141,7 @@ def test_paf_loss_prefers_the_right_mask():
 
 
 def test_mask_metrics():
-    from vista_mani.agents.vista.paf_train import mask_metrics
+    from vista_mani.offline.paf_train import mask_metrics
 
     true = np.zeros((3, 4, 4), bool)
     true[0, :2, :2] = True  # 4 px
@@ -261,7 +261,7 @@ def _weights(path: Path) -> dict:
 
 
 def test_diffusion_training_resumes_bit_exactly(data_dir, tmp_path):
-    from vista_mani.agents.vista import diffusion_train as DT
+    from vista_mani.offline import diffusion_train as DT
 
     base = DT.TrainConfig(
         data=str(data_dir),
@@ -303,7 +303,7 @@ def test_diffusion_training_resumes_bit_exactly(data_dir, tmp_path):
 
 def test_retrieval_backend(data_dir, tmp_path):
     from vista_mani.agents.localizers.learned import TextEmbedder
-    from vista_mani.agents.vista.retrieval import build_index
+    from vista_mani.agents.vista.imagination.retrieval import build_index
 
     data = dict(np.load(data_dir / "train.npz"))
     build_index(data, tmp_path / "idx.npz", 16, TextEmbedder())
@@ -320,13 +320,13 @@ def test_retrieval_backend(data_dir, tmp_path):
 
 def test_paf_training_runs_and_resumes(data_dir, tmp_path):
     from vista_mani.agents.localizers.learned import TextEmbedder
-    from vista_mani.agents.vista import paf_train as PT
-    from vista_mani.agents.vista.retrieval import build_index
+    from vista_mani.agents.vista.imagination.retrieval import build_index
+    from vista_mani.offline import paf_train as PT
 
     data = dict(np.load(data_dir / "train.npz"))
     idx = tmp_path / "idx.npz"
     build_index(data, idx, 16, TextEmbedder())
-    from vista_mani.agents.vista import imagination
+    from vista_mani.agents.vista.imagination import base as imagination
 
     imagination.register_imaginer(
         "retrieval_test", lambda: make_imaginer("retrieval", index=str(idx))
@@ -348,7 +348,7 @@ def test_paf_training_runs_and_resumes(data_dir, tmp_path):
 
 # ----------------------------------------------------------------------------- captions
 def test_template_captioner(tmp_path):
-    from vista_mani.agents.vista.captions import TemplateCaptioner, build_priors
+    from vista_mani.agents.vista.captions.template import TemplateCaptioner, build_priors
 
     caps = [
         "a kitchen with an oak counter and a red mug",

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vista_mani.eval import vista_results as V
+from vista_mani.eval.pages import vista as V
 
 
 def _records(n: int, split: str, success_rate: float, seed: int, r2r: bool = False) -> list[dict]:

@@ -66,7 +66,7 @@ def _error(prog: str, msg: str, code: int) -> int:
 def cmd_eval(args: argparse.Namespace) -> int:
     from vista_mani.agents.api import parse_agent_opts
     from vista_mani.eval import results as R
-    from vista_mani.eval.runner import EvalConfig, EvalConfigError, WorkerStartError, evaluate
+    from vista_mani.eval.run.runner import EvalConfig, EvalConfigError, WorkerStartError, evaluate
 
     prog = "vista-mani eval"
     try:
@@ -115,7 +115,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     from vista_mani.eval import results as R
-    from vista_mani.eval.report import build_report
+    from vista_mani.eval.pages.report import build_report
 
     try:
         text = build_report(args.run_dirs, title=args.title)
@@ -145,12 +145,12 @@ def cmd_agents_list(args: argparse.Namespace) -> int:
 def _datasets(args: argparse.Namespace, fn_name: str) -> int:
     prog = f"vista-mani datasets {args.datasets_cmd}"
     try:
-        dataset_gen = importlib.import_module("vista_mani.envs.dataset_gen")
+        dataset_gen = importlib.import_module("vista_mani.envs.episodes.gen.objectnav")
     except ImportError as e:
         return _error(prog, f"the data set generator is not available ({e})", EXIT_FAIL)
     fn = getattr(dataset_gen, fn_name, None)
     if fn is None:
-        return _error(prog, f"vista_mani.envs.dataset_gen has no {fn_name}()", EXIT_FAIL)
+        return _error(prog, f"vista_mani.envs.episodes.gen.objectnav has no {fn_name}()", EXIT_FAIL)
     try:
         rc = fn(args)
     except (KeyError, ValueError, FileNotFoundError) as e:
@@ -167,7 +167,7 @@ def cmd_datasets_verify(args: argparse.Namespace) -> int:
 
 
 def cmd_datasets_stats(args: argparse.Namespace) -> int:
-    from vista_mani.eval.dataset_stats import stats_cli
+    from vista_mani.eval.pages.datasets import stats_cli
 
     try:
         return int(stats_cli(args) or 0)
@@ -181,33 +181,33 @@ def cmd_datasets_stats(args: argparse.Namespace) -> int:
 #: ``vista-mani data NAME`` / ``vista-mani train NAME``: (module, add-arguments function, run function,
 #: help). Modules are imported only when their subcommand is used, so the CLI stays fast.
 DATA_COMMANDS: dict[str, tuple[str, str, str, str]] = {
-    "cooccurrence": ("vista_mani.eval.cooccurrence", "add_arguments", "cli",
+    "cooccurrence": ("vista_mani.offline.cooccurrence", "add_arguments", "cli",
                      "object-furniture co-occurrence statistics of the train scenes (commonsense scorer)"),
-    "localizer": ("vista_mani.agents.localizers.learned_data", "add_data_arguments", "data_cli",
+    "localizer": ("vista_mani.offline.localizer_data", "add_data_arguments", "data_cli",
                   "render frames + masks from train/val scenes for the learned localizer"),
-    "imagine": ("vista_mani.eval.imagination_data", "add_arguments", "cli",
+    "imagine": ("vista_mani.offline.imagination_data", "add_arguments", "cli",
                 "render goal views + captions and the alignment filter's observations + masks"),
 }  # fmt: skip
 RESULTS_COMMANDS: dict[str, tuple[str, str, str, str]] = {
-    "baselines": ("vista_mani.eval.baseline_results", "add_arguments", "cli",
+    "baselines": ("vista_mani.eval.pages.baselines", "add_arguments", "cli",
                   "evaluate the baselines on val ObjectNav and the Pasture splits; write docs/baselines.md"),
-    "vista": ("vista_mani.eval.vista_results", "add_arguments", "cli",
+    "vista": ("vista_mani.eval.pages.vista", "add_arguments", "cli",
               "evaluate VISTA, its ablations and the baselines on the three tasks; write docs/results.md"),
-    "localizer": ("vista_mani.agents.localizers.learned_train", "add_evaluate_arguments",
+    "localizer": ("vista_mani.offline.localizer_train", "add_evaluate_arguments",
                   "evaluate_cli", "mask IoU of the learned localizer on the val frames"),
-    "imagination": ("vista_mani.agents.vista.measure", "add_arguments", "cli",
+    "imagination": ("vista_mani.offline.imagination_measure", "add_arguments", "cli",
                     "measure the imagination model and the alignment filter on val; contact sheet"),
 }  # fmt: skip
 TRAIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
-    "localizer": ("vista_mani.agents.localizers.learned_train", "add_train_arguments", "train_cli",
+    "localizer": ("vista_mani.offline.localizer_train", "add_train_arguments", "train_cli",
                   "train the learned text-conditioned localizer and write its shipped weights"),
-    "imagination": ("vista_mani.agents.vista.diffusion_train", "add_arguments", "cli",
+    "imagination": ("vista_mani.offline.diffusion_train", "add_arguments", "cli",
                     "train the small text-conditioned diffusion imaginer (shipped weights)"),
-    "paf": ("vista_mani.agents.vista.paf_train", "add_arguments", "cli",
+    "paf": ("vista_mani.offline.paf_train", "add_arguments", "cli",
             "train the Perceptual Alignment Filter (shipped weights)"),
-    "ais": ("vista_mani.agents.vista.ais_calibrate", "add_arguments", "cli",
+    "ais": ("vista_mani.offline.ais_calibrate", "add_arguments", "cli",
             "calibrate the VISTA scheduler's thresholds on train episodes"),
-    "reasoner": ("vista_mani.eval.reasoner_traces", "add_arguments", "cli",
+    "reasoner": ("vista_mani.offline.reasoner_traces", "add_arguments", "cli",
                  "expert-labelled reasoning traces from train runs; LoRA fine-tune of the hf reasoner"),
 }  # fmt: skip
 

@@ -18,7 +18,7 @@ A policy is any object with
   environment, records it in ``invalid_actions`` and carries on. An exception ends the episode with
   ``termination: "error"``; the evaluation goes on with the next episode.
 - optionally ``act_batch(observations: list[dict]) -> list[int | str]``, for policies that batch model
-  inference. The runner in :mod:`vista_mani.eval.runner` runs one episode per worker and calls ``act``.
+  inference. The runner in :mod:`vista_mani.eval.run.runner` runs one episode per worker and calls ``act``.
 
 The observation (numpy, unbatched) holds ``rgb`` uint8 (H, W, 3), ``depth`` float32 (H, W) metres
 (0 = nothing in range), ``intrinsics`` (3, 3), ``camera_pose`` (4, 4) camera -> body frame, ``horizon``

@@ -10,12 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from vista_mani.agents.api import ACTION_NAMES, BasePolicy, TaskSpec
-from vista_mani.agents.registry import register_policy
 
 MOVE_AHEAD, ROTATE_LEFT, ROTATE_RIGHT, LOOK_UP, LOOK_DOWN, STOP = range(6)
 
 
-@register_policy("random")
 class RandomPolicy(BasePolicy):
     """Uniform over the six actions (Stop included), from a generator seeded with ``task.seed``.
 
@@ -31,7 +29,6 @@ class RandomPolicy(BasePolicy):
         return int(self.rng.integers(0, n))
 
 
-@register_policy("forward")
 class ForwardPolicy(BasePolicy):
     """MoveAhead until blocked, then turn a random (seeded) way until the way ahead is clear. Never stops.
 
@@ -117,7 +114,6 @@ class ForwardPolicy(BasePolicy):
         return action
 
 
-@register_policy("oracle")
 class OraclePolicy(BasePolicy):
     """Privileged shortest-path follower: returns ``observation["oracle_action"]``.
 

@@ -2,9 +2,9 @@
 
 A policy spec (``--agent``) is resolved in this order:
 
-1. a name registered with :func:`register_policy` (the baselines ``random``, ``forward``, ``oracle``
-   register themselves when :mod:`vista_mani.agents.baselines` is imported, which this module does
-   lazily);
+1. a built-in name of :data:`BUILTIN_POLICIES` (a static table of ``"module:Class"`` strings, imported
+   only when asked for, so nothing this module lists imports it back), or a name a third party
+   registered with :func:`register_policy`;
 2. ``module.path:ClassName`` (or ``module.path:factory``), imported with :mod:`importlib`;
 3. an entry point named ``spec`` in the group ``vista_mani.agents`` of any installed distribution,
    e.g. in the third party's ``pyproject.toml``::
@@ -27,6 +27,15 @@ from vista_mani.agents.api import coerce_options
 
 ENTRY_POINT_GROUP = "vista_mani.agents"
 
+BUILTIN_POLICIES: dict[str, str] = {
+    "random": "vista_mani.agents.baselines:RandomPolicy",
+    "forward": "vista_mani.agents.baselines:ForwardPolicy",
+    "oracle": "vista_mani.agents.baselines:OraclePolicy",
+    "cow": "vista_mani.agents.nav.cow:CowPolicy",
+    "vista": "vista_mani.agents.vista.agent:VistaPolicy",
+}
+"""The project's policies by name; resolved with :mod:`importlib` on first use."""
+
 _REGISTRY: dict[str, Any] = {}
 
 
@@ -43,6 +52,8 @@ def register_policy(name: str) -> Callable[[Any], Any]:
         raise ValueError(f"policy name must be a non-empty string without ':', got {name!r}")
 
     def deco(factory: Any) -> Any:
+        if name in BUILTIN_POLICIES and _qualname(factory) != BUILTIN_POLICIES[name]:
+            raise ValueError(f"policy name {name!r} is a built-in ({BUILTIN_POLICIES[name]})")
         old = _REGISTRY.get(name)
         if old is not None and old is not factory and _qualname(old) != _qualname(factory):
             raise ValueError(f"policy name {name!r} is already registered to {_qualname(old)}")
@@ -56,12 +67,6 @@ def _qualname(obj: Any) -> str:
     return f"{getattr(obj, '__module__', '?')}:{getattr(obj, '__qualname__', repr(obj))}"
 
 
-def _load_builtins() -> None:
-    import vista_mani.agents.baselines  # noqa: F401  (registers the baselines)
-    import vista_mani.agents.cow  # noqa: F401  (registers the frontier agent)
-    import vista_mani.agents.vista.agent  # noqa: F401  (registers the VISTA agent)
-
-
 def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
     eps = importlib.metadata.entry_points()
     if hasattr(eps, "select"):
@@ -73,8 +78,8 @@ def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
 
 def list_policies() -> dict[str, str]:
     """{name: "module:Qualname" or "entry point <value>"} for registered names and entry points."""
-    _load_builtins()
-    out = {n: _qualname(f) for n, f in _REGISTRY.items()}
+    out = dict(BUILTIN_POLICIES)
+    out.update({n: _qualname(f) for n, f in _REGISTRY.items()})
     try:
         for n, ep in _entry_points().items():
             out.setdefault(n, f"entry point {ep.value}")
@@ -87,6 +92,29 @@ def _known_names() -> str:
     return ", ".join(list_policies()) or "none"
 
 
+def _import_attr(target: str, spec: str) -> Any:
+    """Import ``module.path:attr`` (``spec`` is what the user asked for, named in errors)."""
+    mod_name, _, attr = target.partition(":")
+    try:
+        mod = importlib.import_module(mod_name)
+    except ImportError as e:
+        raise UnknownPolicyError(
+            f"policy {spec!r}: cannot import module {mod_name!r} ({e}); "
+            f"known policies: {_known_names()}"
+        ) from e
+    obj: Any = mod
+    for part in attr.split("."):
+        if not part or not hasattr(obj, part):
+            raise UnknownPolicyError(
+                f"policy {spec!r}: module {mod_name!r} has no attribute {attr!r}; "
+                f"known policies: {_known_names()}"
+            )
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise UnknownPolicyError(f"policy {spec!r}: {attr!r} is not a class or callable")
+    return obj
+
+
 def resolve_policy(spec: str) -> Any:
     """The policy class / factory for ``spec`` (registered name, ``module:attr`` or entry point).
 
@@ -95,29 +123,12 @@ def resolve_policy(spec: str) -> Any:
     if not isinstance(spec, str) or not spec.strip():
         raise UnknownPolicyError(f"empty policy spec; known policies: {_known_names()}")
     spec = spec.strip()
-    _load_builtins()
     if spec in _REGISTRY:
         return _REGISTRY[spec]
+    if spec in BUILTIN_POLICIES:
+        return _import_attr(BUILTIN_POLICIES[spec], spec)
     if ":" in spec:
-        mod_name, _, attr = spec.partition(":")
-        try:
-            mod = importlib.import_module(mod_name)
-        except ImportError as e:
-            raise UnknownPolicyError(
-                f"policy {spec!r}: cannot import module {mod_name!r} ({e}); "
-                f"known policies: {_known_names()}"
-            ) from e
-        obj: Any = mod
-        for part in attr.split("."):
-            if not part or not hasattr(obj, part):
-                raise UnknownPolicyError(
-                    f"policy {spec!r}: module {mod_name!r} has no attribute {attr!r}; "
-                    f"known policies: {_known_names()}"
-                )
-            obj = getattr(obj, part)
-        if not callable(obj):
-            raise UnknownPolicyError(f"policy {spec!r}: {attr!r} is not a class or callable")
-        return obj
+        return _import_attr(spec, spec)
     eps = _entry_points()
     if spec in eps:
         try:

@@ -5,9 +5,9 @@
 * ``VistaR2R-v1`` - Room-to-Room-style route-instruction navigation (:mod:`.r2r_nav`).
 """
 
-from . import camera_agent as _camera_agent  # noqa: F401  (registers the agent)
-from .lang_nav import VistaLangObjectNavEnv
-from .object_nav import VistaObjectNavEnv
-from .r2r_nav import VistaR2REnv
+from vista_mani.envs import camera_agent as _camera_agent  # noqa: F401  (registers the agent)
+from vista_mani.envs.tasks.lang_nav import VistaLangObjectNavEnv
+from vista_mani.envs.tasks.object_nav import VistaObjectNavEnv
+from vista_mani.envs.tasks.r2r_nav import VistaR2REnv
 
 __all__ = ["VistaLangObjectNavEnv", "VistaObjectNavEnv", "VistaR2REnv"]

@@ -1,6 +1,6 @@
 """Scene geometry without a renderer: occupancy, navigability, geodesics, visibility (open3d).
 
-Everything is derived from a :class:`~vista_mani.envs.scene_spec.SceneSpec`:
+Everything is derived from a :class:`~vista_mani.envs.scenes.spec.SceneSpec`:
 
 * an open3d ``RaycastingScene`` over every instance's triangles (line of sight, depth-free visibility);
 * an occupancy grid (``GRID_RES`` = 5 cm) made by casting vertical rays from above (2x2 rays per cell,
@@ -30,8 +30,8 @@ import skfmm
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from . import meshes
-from .scene_spec import Instance, SceneSpec
+from vista_mani.envs.scenes.assets import meshes
+from vista_mani.envs.scenes.spec import Instance, SceneSpec
 
 MIN_TARGET_PIXELS_224 = 10
 """A target is "in view" with at least this many segmentation pixels at 224x224 (scaled by image area)."""

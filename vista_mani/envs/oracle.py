@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .actions import (
+from vista_mani.envs.actions import (
     HORIZON_LIMITS_DEG,
     LOOK_DOWN,
     LOOK_UP,
@@ -29,7 +29,7 @@ from .actions import (
     AgentPose,
     next_pose,
 )
-from .geometry import SceneGeometry
+from vista_mani.envs.geometry import SceneGeometry
 
 ORACLE_MARGIN = 0.15
 """The follower aims for a region this much stricter than the success distance."""
@@ -66,7 +66,7 @@ def follower_goal(
 ) -> FollowerGoal:
     """The follower's goal for a start at (x, y): the region ``ORACLE_MARGIN`` inside the success distance
     when the start can reach it, else the success region itself (small targets on high shelves)."""
-    from .geometry import goal_field
+    from vista_mani.envs.geometry import goal_field
 
     field = goal_field(geom, target_index, success_distance, ORACLE_MARGIN)
     if not math.isfinite(geom.lookup(field, x, y)):

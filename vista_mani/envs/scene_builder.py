@@ -11,8 +11,8 @@ from __future__ import annotations
 import sapien
 import torch
 
-from . import meshes
-from .scene_spec import Part, SceneSpec
+from vista_mani.envs.scenes.assets import meshes
+from vista_mani.envs.scenes.spec import Part, SceneSpec
 
 _MATERIAL_PARAMS = {
     "matte": (0.9, 0.0),

@@ -7,8 +7,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from .geometry import scene_geometry
-from .scenes import get_scene
+from vista_mani.envs.geometry import scene_geometry
+from vista_mani.envs.scenes.catalog import get_scene
 
 _ROOM_TINT = {
     "living_room": (236, 226, 205),

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from vista_mani.eval import stats
+from vista_mani.paths import PACKAGE_DIR
 
 RESULTS_SCHEMA_VERSION = 1
 
@@ -240,7 +241,7 @@ def _dist_version(name: str) -> str | None:
 
 def git_state(path: str | os.PathLike | None = None) -> tuple[str | None, bool | None]:
     """(commit sha or None, dirty flag or None) of the git checkout holding ``path`` (read-only)."""
-    cwd = Path(path) if path is not None else Path(__file__).resolve().parent
+    cwd = Path(path) if path is not None else PACKAGE_DIR
     try:
         head = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=10

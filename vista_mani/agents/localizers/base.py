@@ -92,10 +92,10 @@ def list_localizers() -> list[str]:
 
 def goal_text(task: TaskSpec) -> str:
     """The text a localizer looks for: the route's goal landmark (R2R: see
-    :mod:`vista_mani.agents.goal_grounding`), the description (language tasks) or the category as
+    :mod:`vista_mani.agents.nav.goal_grounding`), the description (language tasks) or the category as
     words ("AlarmClock" -> "alarm clock", "BasketBall" -> "basketball", "Television" -> "television")."""
     if task.task == "r2r" and task.instruction:
-        from vista_mani.agents.goal_grounding import ground_instruction
+        from vista_mani.agents.nav.goal_grounding import ground_instruction
 
         return ground_instruction(task.instruction).landmark
     if task.instruction:

@@ -28,6 +28,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vista_mani.agents.localizers.base import Localizer, LocalizerError
+from vista_mani.paths import model_file
 
 WEIGHTS_FORMAT = "vista-mani-learned-localizer"
 WEIGHTS_VERSION = 1
@@ -38,7 +39,7 @@ _STD = (0.229, 0.224, 0.225)
 
 def default_weights_path() -> Path:
     """The shipped weights, next to the package's data sets (installed as package data)."""
-    return Path(__file__).resolve().parents[2] / "data" / "models" / "localizer_learned.pt"
+    return model_file("localizer_learned.pt")
 
 
 @dataclass(frozen=True)

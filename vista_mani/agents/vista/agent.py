@@ -41,24 +41,23 @@ from typing import Any
 import numpy as np
 
 from vista_mani.agents.api import ACTION_NAMES, PolicyOptionError, TaskSpec
-from vista_mani.agents.cow import CowPolicy
-from vista_mani.agents.frontier import Frontier, FrontierContext
 from vista_mani.agents.localizers.base import Localizer, make_localizer
-from vista_mani.agents.registry import register_policy
-from vista_mani.agents.vista.reasoning import Candidate, ReasonerError, ReasoningInput
+from vista_mani.agents.nav.cow import CowPolicy
+from vista_mani.agents.nav.frontier import Frontier, FrontierContext
+from vista_mani.agents.vista.reasoning.base import Candidate, ReasonerError, ReasoningInput
 
 
 def make_reasoner(name: str, **options: Any):
     if name == "rules":
-        from vista_mani.agents.vista.reasoner_rules import RulesReasoner
+        from vista_mani.agents.vista.reasoning.rules import RulesReasoner
 
         return RulesReasoner(**options)
     if name == "hf":
-        from vista_mani.agents.vista.reasoner_hf import HFReasoner
+        from vista_mani.agents.vista.reasoning.hf import HFReasoner
 
         return HFReasoner(**options)
     if name == "openai":
-        from vista_mani.agents.vista.reasoner_openai import OpenAIReasoner
+        from vista_mani.agents.vista.reasoning.openai_client import OpenAIReasoner
 
         return OpenAIReasoner(**options)
     raise ReasonerError(f"unknown reasoner {name!r}; known: rules, hf, openai")
@@ -112,7 +111,6 @@ class VistaPerception(Localizer):
         return self.p._perceive(observation)
 
 
-@register_policy("vista")
 class VistaPolicy(CowPolicy):
     """The VISTA agent (see the module docstring).
 
@@ -164,7 +162,7 @@ class VistaPolicy(CowPolicy):
             raise PolicyOptionError(f"option imagine_steps={imagine_steps}: must be >= 1")
         self.use_imagination, self.use_filter = bool(imagination), bool(filter)
         self.use_ais, self.use_cot = bool(ais), bool(cot)
-        from vista_mani.agents.vista.ais_calibrate import load_thresholds
+        from vista_mani.agents.vista.ais import load_thresholds
 
         cal = load_thresholds()  # the train-episode calibration (`vista-mani train ais`)
         self.tau_u = float(tau_u if tau_u is not None else cal.get("tau_u", 0.5))
@@ -187,12 +185,12 @@ class VistaPolicy(CowPolicy):
             raise PolicyOptionError(str(e)) from e
         self.imaginer = self.paf = self.captioner = None
         if self.use_imagination or self.use_filter:
-            from vista_mani.agents.vista import paf as P
+            from vista_mani.agents.vista.models import paf as P
 
             self.paf, self.paf_threshold = P.load_weights(paf_weights or P.DEFAULT_WEIGHTS)
         if self.use_imagination:
-            from vista_mani.agents.vista.captions import TemplateCaptioner
-            from vista_mani.agents.vista.imagination import make_imaginer
+            from vista_mani.agents.vista.captions.template import TemplateCaptioner
+            from vista_mani.agents.vista.imagination.base import make_imaginer
 
             iopts = {"path": imagination_path} if imagination_path else {}
             if imagination_backend == "diffusion":
@@ -203,7 +201,7 @@ class VistaPolicy(CowPolicy):
             self.captioner = TemplateCaptioner(localizer=self.localizer.text)
         self.commonsense_cue = None
         if commonsense:
-            from vista_mani.agents.commonsense import CommonsenseScorer
+            from vista_mani.agents.nav.commonsense import CommonsenseScorer
 
             self.commonsense_cue = CommonsenseScorer(landmarks=self.localizer.text)
         self.frontier_scorer = _ReasonerScorer(self)
@@ -319,9 +317,9 @@ class VistaPolicy(CowPolicy):
     def _perceive(self, obs: dict) -> np.ndarray:
         import torch
 
-        from vista_mani.agents.vista import paf as P
-        from vista_mani.agents.vista.diffusion import inpaint_mask
-        from vista_mani.agents.vista.paf_train import caption_seed
+        from vista_mani.agents.vista.imagination.base import caption_seed
+        from vista_mani.agents.vista.imagination.diffusion import inpaint_mask
+        from vista_mani.agents.vista.models import paf as P
 
         pose = self.tracker.pose
         L = self._timed("localizer", self.localizer.text.relevance, obs)

@@ -1,0 +1,1 @@
+"""Episode data set generators (ObjectNav, described objects, R2R) and their verification."""

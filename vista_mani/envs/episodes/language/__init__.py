@@ -1,0 +1,1 @@
+"""Language of the episodes: Pasture-style descriptions, R2R-style instructions and the routes they describe."""

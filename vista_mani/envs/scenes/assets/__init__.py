@@ -1,0 +1,1 @@
+"""Asset builders: furniture, target objects, uncommon objects, their meshes and textures."""

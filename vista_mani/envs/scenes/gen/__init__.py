@@ -1,0 +1,1 @@
+"""The procedural apartment generator (rooms, doors, furniture, targets), deterministic per scene id."""

@@ -1,0 +1,438 @@
+"""``VistaObjectNav-v1``: RoboTHOR-style object-goal navigation in procedural apartments."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import sapien
+import torch
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils.registration import register_env
+
+from vista_mani.envs.actions import ACTIONS, MOVE_AHEAD, STOP, AgentPose, action_index, next_pose
+from vista_mani.envs.camera_agent import CAMERA_LINK, JOINTS, VistaCameraAgent
+from vista_mani.envs.episodes import io as episodes_mod
+from vista_mani.envs.geometry import SceneGeometry, goal_field, min_target_pixels, scene_geometry
+from vista_mani.envs.oracle import FollowerGoal, ShortestPathFollower, follower_goal
+from vista_mani.envs.presets import Preset, get_preset
+from vista_mani.envs.scene_builder import build_scene_actors
+from vista_mani.envs.scenes.catalog import get_scene
+from vista_mani.envs.scenes.spec import SceneSpec
+
+INFO_KEYS: tuple[str, ...] = (
+    "success",
+    "fail",
+    "stopped",
+    "action_success",
+    "distance_to_goal",
+    "horizontal_distance",
+    "target_visible",
+    "target_pixels",
+    "target_in_view",
+    "agent_pose",
+)
+"""Per-step ``info`` keys every navigation task reports (the runner relies on them)."""
+
+
+def start_pose(episode: dict, preset: Preset) -> AgentPose:
+    """The episode's start on the floor; the horizon is the preset's (SPEC §3 presets differ in it)."""
+    pos = episode["initial_position"]
+    return AgentPose(
+        float(pos["x"]),
+        float(pos["y"]),
+        float(episode["initial_orientation"]) % 360.0,
+        preset.initial_horizon,
+    )
+
+
+class _EpisodeState:
+    """Per parallel-env bookkeeping: pose, goal fields, the stop flag."""
+
+    def __init__(self, episode: dict, scene: SceneSpec, geom: SceneGeometry, preset: Preset):
+        self.episode = episode
+        self.scene = scene
+        self.geom = geom
+        self.target_index = scene.instance_index(episode["target_instance_id"])
+        self.pose = start_pose(episode, preset)
+        self.stopped = False
+        self.action_success = True
+        self.goal_field = goal_field(geom, self.target_index, preset.success_distance)
+        tgt = scene.instances[self.target_index]
+        samples = geom.target_samples(self.target_index)
+        self.target_center = 0.5 * (samples.min(axis=0) + samples.max(axis=0))
+        self.target_position = np.array(tgt.position, dtype=float)
+        self._follower_goal: FollowerGoal | None = None
+
+    def follower_goal(self, preset: Preset) -> FollowerGoal:
+        if self._follower_goal is None:
+            pos = self.episode["initial_position"]
+            self._follower_goal = follower_goal(
+                self.geom,
+                self.target_index,
+                preset.success_distance,
+                float(pos["x"]),
+                float(pos["y"]),
+            )
+        return self._follower_goal
+
+
+@register_env("VistaObjectNav-v1", max_episode_steps=500)
+class VistaObjectNavEnv(BaseEnv):
+    """
+    **Task Description:**
+    A camera agent (0.88 m high, radius 0.18 m) must find an instance of a target category (one of the 12
+    RoboTHOR categories) in a procedurally generated 1-4 room apartment and issue Stop next to it. Actions
+    are RoboTHOR's: MoveAhead 0.25 m, RotateLeft/RotateRight 30 deg, LookUp/LookDown 30 deg (horizon in
+    [-30, 60]), Stop. Motion is exact (teleport); a blocked MoveAhead does not move the agent and sets
+    ``info["action_success"] = False``. Observations: RGB (uint8), depth (float32 metres), camera
+    intrinsics and the camera-to-body pose; ``privileged=True`` adds instance segmentation, the target
+    mask, the true pose and the shortest-path follower's action.
+
+    **Randomizations:**
+    The episode (scene, target instance, start position on the 0.25 m lattice and yaw) comes from the
+    episode data set of ``split``; ``reset(options={"episode": ep})`` plays a given episode, otherwise one
+    is drawn from the split by the reset seed. The scene is rebuilt (reconfigured) only when it changes.
+
+    **Success Conditions:**
+    The agent issued Stop, the horizontal distance from its vertical axis to the target's surface is
+    < 1.0 m, and the target is visible: at least ``min_target_pixels`` target pixels in the final frame's
+    segmentation (10 at 224x224, scaled with image area) and an unoccluded ray from the camera to the
+    target (open3d). Any Stop ends the episode; the preset's step budget truncates it.
+    """
+
+    SUPPORTED_ROBOTS = ["vista_camera_agent"]
+    SUPPORTED_OBS_MODES = ["rgb+depth+segmentation"]
+    SUPPORTED_REWARD_MODES = ["sparse", "none"]
+    agent: VistaCameraAgent
+
+    CAMERA_UID = "nav_cam"
+    TASK = "objectnav"
+    STATE_CLASS = _EpisodeState
+    """Per-episode bookkeeping (goal fields, pose); task subclasses swap in their own."""
+
+    def __init__(
+        self,
+        *args,
+        preset: str = "cow",
+        split: str = "train",
+        privileged: bool = False,
+        width: int | None = None,
+        height: int | None = None,
+        robot_uids: str = "vista_camera_agent",
+        control_mode: str | None = "discrete",
+        episodes: list[dict] | None = None,
+        **kwargs,
+    ):
+        self.preset = get_preset(preset).with_resolution(width, height)
+        self.split = split
+        self.privileged = bool(privileged)
+        self.discrete = control_mode in (None, "discrete")
+        self._episode_set = (
+            None
+            if episodes is None
+            else episodes_mod.EpisodeSet(split, self.TASK, list(episodes), "custom", "<kwargs>")
+        )
+        self._pending: list[dict] | None = None
+        self._loaded_scene_ids: list[str] | None = None
+        self._states: list[_EpisodeState] = []
+        self._frame: dict[str, torch.Tensor] | None = None
+        self._seg_luts: list[torch.Tensor] = []
+        self._intrinsics: torch.Tensor | None = None
+        self.min_target_pixels = min_target_pixels(self.preset.width, self.preset.height)
+        kwargs.setdefault("obs_mode", "rgb+depth+segmentation")
+        if kwargs.get("render_backend") is None:
+            kwargs["render_backend"] = "gpu" if torch.cuda.is_available() else "cpu"
+        kwargs.setdefault("reward_mode", "sparse")
+        super().__init__(
+            *args,
+            robot_uids=robot_uids,
+            control_mode=None if self.discrete else control_mode,
+            **kwargs,
+        )
+        if self.discrete:
+            self.single_action_space = gym.spaces.Discrete(len(ACTIONS))
+            self._orig_single_action_space = self.single_action_space
+            self.action_space = (
+                self.single_action_space
+                if self.num_envs == 1
+                else gym.spaces.MultiDiscrete([len(ACTIONS)] * self.num_envs)
+            )
+
+    # ----------------------------------------------------------------- episodes
+    @property
+    def episode_set(self) -> episodes_mod.EpisodeSet:
+        if self._episode_set is None:
+            self._episode_set = episodes_mod.load_split(self.split, task=self.TASK)
+        return self._episode_set
+
+    def _episodes_for_reset(self, seed, options: dict) -> list[dict]:
+        ep = options.get("episode")
+        if ep is not None:
+            eps = list(ep) if isinstance(ep, (list, tuple)) else [ep]
+        else:
+            seeds = list(seed) if np.iterable(seed) else [seed] * self.num_envs
+            eps = []
+            for i, s in enumerate(seeds[: self.num_envs]):
+                rng = np.random.default_rng(None if s is None else int(s) + 7919 * i)
+                eps.append(
+                    self.episode_set.episodes[int(rng.integers(len(self.episode_set.episodes)))]
+                )
+        if len(eps) != self.num_envs:
+            raise ValueError(
+                f"reset: options['episode'] has {len(eps)} episodes for {self.num_envs} envs"
+            )
+        for e in eps:
+            episodes_mod.validate_episode(e)
+        return eps
+
+    def reset(self, seed=None, options=None):
+        options = dict(options or {})
+        self._pending = self._episodes_for_reset(seed, options)
+        scene_ids = [e["scene"] for e in self._pending]
+        if scene_ids != self._loaded_scene_ids:
+            options["reconfigure"] = True
+        options.pop("episode", None)
+        if seed is not None and not np.iterable(seed):
+            gym.Env.reset(
+                self, seed=int(seed)
+            )  # seeds self.np_random, as gymnasium's contract expects
+        return super().reset(seed=seed, options=options)
+
+    # ------------------------------------------------------------ lifecycle
+    @property
+    def _default_sensor_configs(self):
+        p = self.preset
+        return [
+            CameraConfig(
+                self.CAMERA_UID,
+                pose=sapien.Pose(),
+                width=p.width,
+                height=p.height,
+                fov=math.radians(p.vfov_deg),
+                near=0.05,
+                far=20.0,
+                mount=self.agent.robot.links_map[CAMERA_LINK],
+                shader_pack="minimal",
+            )
+        ]
+
+    @property
+    def _default_human_render_camera_configs(self):
+        return []
+
+    def _load_agent(self, options: dict):
+        super()._load_agent(options, sapien.Pose())
+
+    def _load_scene(self, options: dict):
+        if self._pending is None:  # BaseEnv.__init__ resets before our reset() ran
+            self._pending = self._episodes_for_reset(2022, {})
+        self._scenes = [get_scene(e["scene"]) for e in self._pending]
+        self._seg_luts = build_scene_actors(self.scene, self._scenes)
+        self._intrinsics = None
+        self._loaded_scene_ids = [e["scene"] for e in self._pending]
+
+    def _load_lighting(self, options: dict):
+        self.scene.set_ambient_light([0.45, 0.45, 0.45])
+        self.scene.add_directional_light([0.3, 0.5, -1.0], [1.6, 1.55, 1.45])
+        self.scene.add_directional_light([-0.4, -0.2, -1.0], [0.6, 0.6, 0.65])
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        if self._pending is None:
+            self._pending = self._episodes_for_reset(2022, {})
+        states = []
+        for i, ep in enumerate(self._pending):
+            scene = self._scenes[i]
+            geom = scene_geometry(
+                scene.to_json(), self.preset.agent_radius, self.preset.camera_height
+            )
+            states.append(self.STATE_CLASS(ep, scene, geom, self.preset))
+        self._states = states
+        self._followers = [
+            ShortestPathFollower(
+                s.geom,
+                step_size=self.preset.step_size,
+                rotate_deg=self.preset.rotate_deg,
+                look_deg=self.preset.look_deg,
+            )
+            for s in states
+        ]
+        for f in self._followers:
+            f.reset()
+        self._teleport()
+        self._pending = None
+
+    # ------------------------------------------------------------------- step
+    def _teleport(self):
+        q = torch.tensor(
+            [
+                [s.pose.x, s.pose.y, math.radians(s.pose.yaw), math.radians(s.pose.horizon)]
+                for s in self._states
+            ],
+            dtype=torch.float32,
+            device=self.device,
+        )
+        self.agent.robot.set_qpos(q)
+        if not self.discrete:  # the continuous controller must not pull the mast back
+            self.agent.robot.set_qvel(torch.zeros_like(q))
+            self.agent.controller.reset()
+        if self.gpu_sim_enabled:
+            self.scene._gpu_apply_all()
+            self.scene.px.gpu_update_articulation_kinematics()
+            self.scene._gpu_fetch_all()
+
+    def _parse_actions(self, action) -> list[int]:
+        if isinstance(action, torch.Tensor):
+            action = action.detach().cpu().numpy()
+        arr = np.asarray(action).reshape(-1)
+        if arr.size != self.num_envs:
+            raise ValueError(
+                f"step: expected {self.num_envs} action(s), got {arr.size}: {action!r}"
+            )
+        return [action_index(a.item() if hasattr(a, "item") else a) for a in arr]
+
+    def _step_action(self, action):
+        if not self.discrete:
+            return super()._step_action(action)
+        acts = self._parse_actions(action)
+        p = self.preset
+        for s, a in zip(self._states, acts, strict=False):
+            if s.stopped:
+                s.action_success = False
+                continue
+            new = next_pose(
+                s.pose, a, step_size=p.step_size, rotate_deg=p.rotate_deg, look_deg=p.look_deg
+            )
+            if a == MOVE_AHEAD:
+                ok = s.geom.move_allowed(s.pose.x, s.pose.y, new.x, new.y)
+                s.action_success = ok
+                if ok:
+                    s.pose = new
+            elif a == STOP:
+                s.stopped = True
+                s.action_success = True
+            else:
+                s.action_success = new != s.pose
+                s.pose = new
+        self._teleport()
+        return torch.as_tensor(acts, device=self.device)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = super().step(action)
+        truncated = self._elapsed_steps >= self.preset.max_steps
+        return obs, reward, terminated, truncated, info
+
+    # ---------------------------------------------------------------- evaluate
+    def _render_frame(self) -> dict[str, torch.Tensor]:
+        data = self._get_obs_sensor_data()[self.CAMERA_UID]
+        if self._intrinsics is None:  # fixed per reconfiguration
+            self._intrinsics = self.get_sensor_params()[self.CAMERA_UID]["intrinsic_cv"].float()
+        seg_raw = data["segmentation"][..., 0].long()
+        if len(self._seg_luts) == 1:
+            lut = self._seg_luts[0]
+            seg = lut[seg_raw.clamp(0, len(lut) - 1)]
+        else:
+            seg = torch.stack(
+                [lut[seg_raw[i].clamp(0, len(lut) - 1)] for i, lut in enumerate(self._seg_luts)]
+            )
+        return {
+            "rgb": data["rgb"],
+            "depth": data["depth"][..., 0].float() / 1000.0,
+            "segmentation": seg.int(),
+            "intrinsics": self._intrinsics,
+        }
+
+    def evaluate(self) -> dict[str, Any]:
+        self._frame = self._render_frame()
+        n = self.num_envs
+        out = {k: [] for k in INFO_KEYS}
+        for i, s in enumerate(self._states):
+            pixels = int((self._frame["segmentation"][i] == s.target_index + 1).sum().item())
+            in_view = pixels >= self.min_target_pixels
+            hd = s.geom.horizontal_distance(s.target_index, s.pose.x, s.pose.y)
+            visible = in_view and s.geom.line_of_sight(s.target_index, self._eye(s))
+            success = s.stopped and hd < self.preset.success_distance and visible
+            out["success"].append(success)
+            out["fail"].append(s.stopped and not success)
+            out["stopped"].append(s.stopped)
+            out["action_success"].append(s.action_success)
+            out["distance_to_goal"].append(s.geom.lookup(s.goal_field, s.pose.x, s.pose.y))
+            out["horizontal_distance"].append(hd)
+            out["target_visible"].append(visible)
+            out["target_pixels"].append(pixels)
+            out["target_in_view"].append(in_view)
+            out["agent_pose"].append(s.pose.as_list())
+        dev = self.device
+        info = {k: torch.tensor(v, device=dev) for k, v in out.items()}
+        info["agent_pose"] = info["agent_pose"].float()
+        info["distance_to_goal"] = info["distance_to_goal"].float()
+        info["horizontal_distance"] = info["horizontal_distance"].float()
+        assert info["success"].shape[0] == n
+        return info
+
+    def _eye(self, s: _EpisodeState) -> np.ndarray:
+        return np.array([s.pose.x, s.pose.y, self.preset.camera_height])
+
+    # -------------------------------------------------------------- observe
+    def camera_to_body(self, horizon_deg: float) -> np.ndarray:
+        """OpenCV camera frame (x right, y down, z forward) -> body frame (x fwd, y left, z up)."""
+        h = math.radians(horizon_deg)
+        fwd = np.array([math.cos(h), 0.0, -math.sin(h)])
+        down = np.array([math.sin(h), 0.0, math.cos(h)]) * -1.0
+        right = np.array([0.0, -1.0, 0.0])
+        m = np.eye(4, dtype=np.float32)
+        m[:3, 0], m[:3, 1], m[:3, 2] = right, down, fwd
+        m[:3, 3] = (0.0, 0.0, self.preset.camera_height)
+        return m
+
+    def get_obs(self, info: dict | None = None, unflattened: bool = False):
+        if info is None:
+            info = self.get_info()
+        f = self._frame
+        dev = self.device
+        obs = {  # fresh tensors every call: callers keep what they are given (gymnasium's contract)
+            "rgb": f["rgb"].clone(),
+            "depth": f["depth"].clone(),
+            "intrinsics": f["intrinsics"].clone(),
+            "camera_pose": torch.tensor(
+                np.stack([self.camera_to_body(s.pose.horizon) for s in self._states]), device=dev
+            ),
+            "horizon": torch.tensor(
+                [s.pose.horizon for s in self._states], dtype=torch.float32, device=dev
+            ),
+        }
+        if self.privileged:
+            seg = f["segmentation"]
+            tgt = torch.tensor([s.target_index + 1 for s in self._states], device=dev)
+            obs["segmentation"] = seg.clone()
+            obs["target_mask"] = seg == tgt[:, None, None]
+            obs["agent_pose"] = info["agent_pose"].clone()
+            obs["oracle_action"] = torch.tensor(
+                self.oracle_actions(info), dtype=torch.int64, device=dev
+            )
+        return obs
+
+    def oracle_actions(self, info: dict) -> list[int]:
+        """The shortest-path follower's next action per env (privileged)."""
+        acts = []
+        for i, (s, fol) in enumerate(zip(self._states, self._followers, strict=False)):
+            if s.stopped:
+                acts.append(STOP)
+                continue
+            visible = bool(info["target_visible"][i]) and bool(
+                info["horizontal_distance"][i] < self.preset.success_distance
+            )
+            acts.append(fol.act(s.follower_goal(self.preset), s.pose, visible))
+        return acts
+
+    # --------------------------------------------------------------- public
+    @property
+    def current_episodes(self) -> list[dict]:
+        return [s.episode for s in self._states]
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return JOINTS

@@ -1,0 +1,1 @@
+"""Results pages and reports built from run directories (report, baselines, VISTA, models, data sets)."""
