@@ -45,7 +45,7 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(args.threads)
-    from vista_mani.eval.run.runner import EvalConfig, evaluate
+    from vista_mani.eval.run import EvalConfig, evaluate
 
     root = Path(args.out or tempfile.mkdtemp(prefix="bench_vista_"))
     rows = {}
@@ -56,10 +56,18 @@ def main() -> None:
         options = {"localizer": "learned", "threshold": "0.9"} if opts is None else opts
         t0 = time.time()
         evaluate(
-            EvalConfig(out=out, env_id=args.env, split=args.split, agent=agent,
-                       agent_options=options, episodes=args.episodes, workers=1, resume=True,
-                       progress=False)
-        )  # fmt: skip
+            EvalConfig(
+                out=out,
+                env_id=args.env,
+                split=args.split,
+                agent=agent,
+                agent_options=options,
+                episodes=args.episodes,
+                workers=1,
+                resume=True,
+                progress=False,
+            )
+        )
         wall = time.time() - t0
         steps, total, stages = 0, 0.0, {}
         for f in sorted((out / "traces").glob("*.jsonl")):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.metadata
+import subprocess
 import sys
 import types
 
@@ -28,6 +29,7 @@ from vista_mani.agents import (
 )
 from vista_mani.agents import registry as reg
 from vista_mani.agents.baselines import ForwardPolicy, OraclePolicy, RandomPolicy
+from vista_mani.envs import actions
 
 
 def task(seed=0, **kw):
@@ -65,9 +67,9 @@ def test_taskspec_has_only_public_fields():
     assert t.max_steps == 250 and t.action_names == ACTION_NAMES
 
 
-def test_action_names_match_env():
-    actions = pytest.importorskip("vista_mani.envs.actions")
-    assert actions.ACTIONS == ACTION_NAMES
+def test_action_names_are_the_envs():
+    assert ACTION_NAMES is actions.ACTIONS  # one definition
+    assert ACTION_NAMES[actions.MOVE_AHEAD] == "MoveAhead" and ACTION_NAMES[actions.STOP] == "Stop"
 
 
 def test_privileged_keys_cover_interface():
@@ -108,7 +110,7 @@ def test_basepolicy_is_a_policy_and_seeds_rng():
     assert [p.act({}) for _ in range(50)] == a
     p.reset(task(seed=8))
     assert [p.act({}) for _ in range(50)] != a
-    assert set(a) <= set(range(6))
+    assert set(a) <= set(range(len(actions.ACTIONS)))
     assert p.act_batch([{}, {}]) and len(p.act_batch([{}, {}])) == 2
 
 
@@ -197,6 +199,49 @@ def test_builtins_registered():
     assert make_policy("forward", {"clearance": "0.6"}).clearance == 0.6
 
 
+def _target(factory) -> str:
+    return f"{factory.__module__}:{factory.__qualname__}"
+
+
+def test_builtins_are_listed_and_each_resolves_to_its_table_entry():
+    listed = list_policies()
+    assert {n: listed[n] for n in reg.BUILTIN_POLICIES} == reg.BUILTIN_POLICIES
+    assert {"random", "forward", "oracle", "cow", "vista"} <= set(reg.BUILTIN_POLICIES)
+    for name, target in reg.BUILTIN_POLICIES.items():
+        assert _target(resolve_policy(name)) == target
+
+
+def test_builtins_are_imported_only_when_resolved():
+    # a fresh interpreter: importing the registry imports none of the policies it lists
+    code = (
+        "import sys\n"
+        "from vista_mani.agents import registry\n"
+        "mods = {t.partition(':')[0] for t in registry.BUILTIN_POLICIES.values()}\n"
+        "assert not mods & set(sys.modules), sorted(mods & set(sys.modules))\n"
+        "registry.resolve_policy('cow')\n"
+        "assert 'vista_mani.agents.nav.cow' in sys.modules\n"
+        "assert 'vista_mani.agents.vista.agent' not in sys.modules\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
+
+
+def test_builtin_names_cannot_be_registered_to_another_class():
+    from vista_mani.agents.nav.cow import CowPolicy
+
+    with pytest.raises(ValueError, match="built-in"):
+
+        @register_policy("cow")
+        class NotCow(BasePolicy):
+            pass
+
+    assert resolve_policy("cow") is CowPolicy
+    try:  # the built-in class itself may be registered under its own name
+        assert register_policy("cow")(CowPolicy) is CowPolicy
+        assert resolve_policy("cow") is CowPolicy
+    finally:
+        reg._REGISTRY.pop("cow", None)
+
+
 def test_register_decorator_and_conflict():
     @register_policy("test-spin")
     class Spin(BasePolicy):
@@ -208,7 +253,8 @@ def test_register_decorator_and_conflict():
 
     try:
         assert make_policy("test-spin", {"turns": "3"}).turns == 3
-        assert "test-spin" in list_policies()
+        assert list_policies()["test-spin"] == _target(Spin)
+        assert resolve_policy("test-spin") is Spin
 
         with pytest.raises(ValueError, match="already registered"):
 
@@ -320,20 +366,20 @@ def test_forward_moves_when_clear_and_turns_when_blocked():
     p = ForwardPolicy()
     p.reset(task(seed=1))
     assert p.obstacle_ahead(_obs(0.3)) and not p.obstacle_ahead(_obs(3.0))
-    assert p.act(_obs(3.0)) == 0
-    assert p.act(_obs(2.75)) == 0
+    assert p.act(_obs(3.0)) == actions.MOVE_AHEAD
+    assert p.act(_obs(2.75)) == actions.MOVE_AHEAD
     turn = p.act(_obs(0.3))
-    assert turn in (1, 2)
+    assert turn in (actions.ROTATE_LEFT, actions.ROTATE_RIGHT)
     assert p.act(_obs(0.3)) == turn  # keeps turning the same way
-    assert p.act(_obs(3.0)) == 0
+    assert p.act(_obs(3.0)) == actions.MOVE_AHEAD
 
 
 def test_forward_detects_blocked_move():
     p = ForwardPolicy()
     p.reset(task(seed=2))
-    assert p.act(_obs(2.0)) == 0
+    assert p.act(_obs(2.0)) == actions.MOVE_AHEAD
     # MoveAhead did not change the view: blocked by something the camera cannot see
-    assert p.act(_obs(2.0)) in (1, 2)
+    assert p.act(_obs(2.0)) in (actions.ROTATE_LEFT, actions.ROTATE_RIGHT)
 
 
 def test_forward_never_stops_and_is_seeded():
@@ -343,7 +389,7 @@ def test_forward_never_stops_and_is_seeded():
         return [p.act(_obs(0.2 if i % 3 == 0 else 2.0 + 0.1 * i)) for i in range(60)]
 
     a = run(5)
-    assert 5 not in a and a == run(5)
+    assert actions.STOP not in a and a == run(5)
     assert any(run(s) != a for s in range(6, 12))
 
 

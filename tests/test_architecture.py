@@ -165,3 +165,43 @@ def test_package_paths_come_from_paths_module():
         and ("__file__" in p.read_text() or "parents[" in p.read_text())
     ]
     assert not bad, f"locate package files through vista_mani.paths, not __file__: {bad}"
+
+
+# packages that are used without being imported by name (imageio's mp4 writer plugin)
+PLUGIN_DEPENDENCIES = {"imageio-ffmpeg"}
+
+
+def _normalise(dist: str) -> str:
+    return dist.lower().replace("_", "-").replace(".", "-")
+
+
+def test_dependencies_match_imports():
+    """pyproject declares every third-party package vista_mani imports, and nothing it does not use."""
+    import importlib.metadata
+    import re
+    import sys
+
+    tomllib = pytest.importorskip("tomllib")
+    project = tomllib.loads((PKG.parent / "pyproject.toml").read_text())["project"]
+    declared = {
+        _normalise(re.split(r"[<>=!~;\[ ]", d, maxsplit=1)[0]) for d in project["dependencies"]
+    }
+    top_level: set[str] = set()
+    for path in MODULES.values():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                top_level |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                top_level.add(node.module.split(".")[0])
+    third_party = sorted(m for m in top_level - set(sys.stdlib_module_names) if m != "vista_mani")
+    owners = importlib.metadata.packages_distributions()
+    used = set()
+    undeclared = []
+    for module in third_party:
+        dists = {_normalise(d) for d in owners.get(module, [module])}
+        used |= dists
+        if not dists & declared:
+            undeclared.append(f"{module} (from {sorted(dists)})")
+    assert not undeclared, f"imported but not in pyproject dependencies: {undeclared}"
+    unused = sorted(declared - used - PLUGIN_DEPENDENCIES)
+    assert not unused, f"declared in pyproject but never imported by vista_mani: {unused}"

@@ -8,14 +8,20 @@ from vista_mani.eval.pages import baselines as BR
 
 
 def _summary(sr, spl, n, cats=None):
-    m = lambda v: {"mean": v, "ci95": [v - 0.05, min(1.0, v + 0.05)], "n": n}  # noqa: E731
+    def m(v):
+        return {"mean": v, "ci95": [v - 0.05, min(1.0, v + 0.05)], "n": n}
+
     return {
         "episodes": n,
         "metrics": {"success": m(sr), "spl": m(spl)},
-        "failure_taxonomy": {"exploration": {"count": 3, "fraction": 0.25},
-                             "planning": {"count": 1, "fraction": 1 / n}},
-        "per_category": {c: {"episodes": 2, "metrics": {"success": m(v)}} for c, v in (cats or {}).items()},
-    }  # fmt: skip
+        "failure_taxonomy": {
+            "exploration": {"count": 3, "fraction": 0.25},
+            "planning": {"count": 1, "fraction": 1 / n},
+        },
+        "per_category": {
+            c: {"episodes": 2, "metrics": {"success": m(v)}} for c, v in (cats or {}).items()
+        },
+    }
 
 
 def test_markdown_matches_the_summaries(tmp_path):

@@ -32,8 +32,12 @@ def _obs(depth_m: float = 2.0):
     T = np.eye(4)
     T[:3, :3] = np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]], dtype=float)
     T[2, 3] = 0.88
-    return {"depth": np.full((h, w), depth_m, np.float32), "intrinsics": K, "camera_pose": T,
-            "rgb": np.zeros((h, w, 3), np.uint8)}  # fmt: skip
+    return {
+        "depth": np.full((h, w), depth_m, np.float32),
+        "intrinsics": K,
+        "camera_pose": T,
+        "rgb": np.zeros((h, w, 3), np.uint8),
+    }
 
 
 def _frontier(x, y, dist):

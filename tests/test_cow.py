@@ -8,42 +8,15 @@ import types
 
 import numpy as np
 import pytest
-from test_mapping import BoxWorld
 
-from vista_mani.agents.api import PolicyOptionError, TaskSpec, coerce_options
+from vista_mani.agents.api import PolicyOptionError, coerce_options
 from vista_mani.agents.localizers import base as loc_base
 from vista_mani.agents.localizers.base import Localizer, LocalizerError
 from vista_mani.agents.nav.cow import CowPolicy
-from vista_mani.agents.nav.mapping import (
-    LOOK_DOWN,
-    LOOK_UP,
-    MOVE_AHEAD,
-    ROTATE_LEFT,
-    STOP,
-    Pose2D,
-    apply_action,
-)
 from vista_mani.agents.registry import make_policy, policy_is_privileged
+from vista_mani.envs.actions import ROTATE_LEFT, STOP
 
-PRESET = {
-    "name": "cow",
-    "width": 112,
-    "height": 112,
-    "vfov_deg": 90.0,
-    "max_steps": 250,
-    "initial_horizon": 0.0,
-    "step_size": 0.25,
-    "rotate_deg": 30.0,
-    "look_deg": 30.0,
-    "camera_height": 0.88,
-    "agent_radius": 0.18,
-    "success_distance": 1.0,
-}
 SPEC = "vista_mani.agents.nav.cow:CowPolicy"
-
-
-def task(seed: int = 7, episode_id: str = "ep") -> TaskSpec:
-    return TaskSpec("objectnav", "Mug", None, PRESET, episode_id, seed=seed)
 
 
 class MaskLocalizer(Localizer):
@@ -77,9 +50,15 @@ def test_options_convert_from_strings_and_build():
             "commonsense": "no",
             "localizer_path": "none",
             "spin_steps": "9",
-        },  # fmt: skip
+        },
     )
-    assert opts == {"localizer": "gt", "threshold": 0.3, "commonsense": False, "localizer_path": None, "spin_steps": 9}  # fmt: skip
+    assert opts == {
+        "localizer": "gt",
+        "threshold": 0.3,
+        "commonsense": False,
+        "localizer_path": None,
+        "spin_steps": 9,
+    }
     p = make_policy(SPEC, {"threshold": "0.3"})
     assert p.threshold == 0.3 and p.config.spin_steps == 12
     assert make_policy(SPEC, {}).threshold == 0.5  # gt's default
@@ -119,7 +98,7 @@ def test_commonsense_without_a_scorer_is_a_clear_error(monkeypatch):
         CowPolicy(commonsense=True)
 
 
-def test_commonsense_scorer_is_plugged_in(monkeypatch):
+def test_commonsense_scorer_is_plugged_in(monkeypatch, box_world, run_episode):
     calls = {"reset": [], "observe": 0, "score": 0}
 
     class Scorer:
@@ -137,7 +116,11 @@ def test_commonsense_scorer_is_plugged_in(monkeypatch):
     mod.make_frontier_scorer = Scorer
     monkeypatch.setitem(sys.modules, "vista_mani.agents.nav.commonsense", mod)
     p = CowPolicy(commonsense=True)
-    w = BoxWorld(room=(-1.0, -1.0, 5.0, 1.0), boxes=((1.2, -1.0, 0.0, 1.4, 0.3, 1.5), (4.0, -0.1, 0.0, 4.2, 0.1, 0.5)), target=1)  # fmt: skip
+    w = box_world.BoxWorld(
+        room=(-1.0, -1.0, 5.0, 1.0),
+        boxes=((1.2, -1.0, 0.0, 1.4, 0.3, 1.5), (4.0, -0.1, 0.0, 4.2, 0.1, 0.5)),
+        target=1,
+    )
     actions, pose, _ = run_episode(p, w)
     assert calls["reset"] == ["mug"] and calls["observe"] == len(actions) and calls["score"] > 0
 
@@ -145,89 +128,61 @@ def test_commonsense_scorer_is_plugged_in(monkeypatch):
 # --------------------------------------------------------------------------- box-world episodes
 
 
-def gt_obs(world: BoxWorld, x: float, y: float, yaw: float, horizon: float) -> dict:
-    obs = world.observation(x, y, yaw, horizon)
-    obs["test_mask"] = obs["target_mask"]
-    return obs
-
-
-def run_episode(
-    policy, world: BoxWorld, start=(0.0, 0.0, 0.0), max_steps: int = 150, seed: int = 7
-):
-    """Play ``policy`` in ``world`` with the env's motion rules; returns (actions, final pose, horizon)."""
-    policy.reset(task(seed))
-    pose, horizon = Pose2D(*start), 0.0
-    actions = []
-    for _ in range(max_steps):
-        a = int(policy.act(gt_obs(world, pose.x, pose.y, pose.yaw, horizon)))
-        actions.append(a)
-        if a == STOP:
-            break
-        if a in (LOOK_UP, LOOK_DOWN):
-            horizon = min(60.0, max(-30.0, horizon + (30.0 if a == LOOK_DOWN else -30.0)))
-            continue
-        new = apply_action(pose, a)
-        if a != MOVE_AHEAD or world.move_allowed(pose.x, pose.y, new.x, new.y):
-            pose = new
-    return actions, pose, horizon
-
-
-def target_distance(world: BoxWorld, pose: Pose2D) -> float:
-    b = world.boxes[world.target]
-    dx = max(b[0] - pose.x, 0.0, pose.x - b[3])
-    dy = max(b[1] - pose.y, 0.0, pose.y - b[4])
-    return float(np.hypot(dx, dy))
-
-
-def test_stops_at_once_when_the_target_is_close_and_in_view():
-    w = BoxWorld(boxes=((0.7, -0.1, 0.0, 0.9, 0.1, 0.9),), target=0)
+def test_stops_at_once_when_the_target_is_close_and_in_view(box_world):
+    w = box_world.BoxWorld(boxes=((0.7, -0.1, 0.0, 0.9, 0.1, 0.9),), target=0)
     p = CowPolicy()
-    p.reset(task())
-    assert p.act(gt_obs(w, 0.0, 0.0, 0.0, 0.0)) == STOP
+    p.reset(box_world.task())
+    assert p.act(box_world.gt_obs(w, 0.0, 0.0, 0.0, 0.0)) == STOP
     assert p.last_target_distance == pytest.approx(0.7, abs=0.02)
 
 
-def test_does_not_stop_when_far_or_barely_visible():
-    far = BoxWorld(room=(-2.0, -2.0, 4.0, 2.0), boxes=((3.0, -0.1, 0.0, 3.2, 0.1, 0.9),), target=0)
+def test_does_not_stop_when_far_or_barely_visible(box_world):
+    far = box_world.BoxWorld(
+        room=(-2.0, -2.0, 4.0, 2.0), boxes=((3.0, -0.1, 0.0, 3.2, 0.1, 0.9),), target=0
+    )
     p = CowPolicy()
-    p.reset(task())
-    assert p.act(gt_obs(far, 0.0, 0.0, 0.0, 0.0)) != STOP
+    p.reset(box_world.task())
+    assert p.act(box_world.gt_obs(far, 0.0, 0.0, 0.0, 0.0)) != STOP
     assert p.mode == "exploit"  # seen: it goes for it, no spin
     # close, but fewer confident pixels than min_stop_pixels
-    near = BoxWorld(boxes=((0.7, -0.1, 0.0, 0.9, 0.1, 0.9),), target=0)
-    obs = gt_obs(near, 0.0, 0.0, 0.0, 0.0)
+    near = box_world.BoxWorld(boxes=((0.7, -0.1, 0.0, 0.9, 0.1, 0.9),), target=0)
+    obs = box_world.gt_obs(near, 0.0, 0.0, 0.0, 0.0)
     keep = np.zeros_like(obs["target_mask"])
     rr, cc = np.nonzero(obs["target_mask"])
     keep[rr[:3], cc[:3]] = True
     obs["target_mask"] = keep
     p = CowPolicy(min_stop_pixels=12)
-    p.reset(task())
+    p.reset(box_world.task())
     assert p.act(obs) != STOP
 
 
-def test_spins_first_when_nothing_is_seen():
-    w = BoxWorld(room=(-2.0, -2.0, 2.0, 2.0))
+def test_spins_first_when_nothing_is_seen(box_world, run_episode):
+    w = box_world.BoxWorld(room=(-2.0, -2.0, 2.0, 2.0))
     actions, _, _ = run_episode(CowPolicy(), w, max_steps=14)
     assert actions[:12] == [ROTATE_LEFT] * 12
 
 
-def test_finds_a_target_behind_it_and_stops_within_reach():
+def test_finds_a_target_behind_it_and_stops_within_reach(box_world, run_episode):
     # the target stands in the room corner behind the start; a wall stub in between
-    w = BoxWorld(
+    w = box_world.BoxWorld(
         room=(-3.0, -2.0, 2.0, 2.0),
         boxes=((-2.6, 1.3, 0.0, -2.4, 1.5, 0.6), (-1.5, -0.4, 0.0, -1.3, 2.0, 1.5)),
         target=0,
     )
     actions, pose, horizon = run_episode(CowPolicy(), w)
     assert actions[-1] == STOP
-    assert target_distance(w, pose) < 1.0
+    assert box_world.target_distance(w, pose) < 1.0
     _, mask = w.render(pose.x, pose.y, pose.yaw, horizon)
     assert mask.sum() >= 10
 
 
-def test_episodes_are_deterministic_and_independent_of_reset_order(mask_localizer):
-    w = BoxWorld(room=(-3.0, -2.0, 2.0, 2.0), boxes=((-2.6, 1.3, 0.0, -2.4, 1.5, 0.6),), target=0)
-    other = BoxWorld(
+def test_episodes_are_deterministic_and_independent_of_reset_order(
+    mask_localizer, box_world, run_episode
+):
+    w = box_world.BoxWorld(
+        room=(-3.0, -2.0, 2.0, 2.0), boxes=((-2.6, 1.3, 0.0, -2.4, 1.5, 0.6),), target=0
+    )
+    other = box_world.BoxWorld(
         room=(-1.0, -1.0, 5.0, 1.0), boxes=((4.0, -0.1, 0.0, 4.2, 0.1, 0.5),), target=0
     )
     p = CowPolicy(localizer=mask_localizer)
@@ -240,15 +195,15 @@ def test_episodes_are_deterministic_and_independent_of_reset_order(mask_localize
     assert first[-1] == STOP
 
 
-def test_blocked_moves_are_recovered():
+def test_blocked_moves_are_recovered(box_world, run_episode):
     # a low box the level camera cannot see right in front blocks the first moves
-    w = BoxWorld(
+    w = box_world.BoxWorld(
         room=(-2.0, -2.0, 4.0, 2.0),
         boxes=((3.0, -0.1, 0.0, 3.2, 0.1, 0.9), (0.3, -0.25, 0.0, 0.5, 0.25, 0.03)),
         target=0,
     )
     actions, pose, _ = run_episode(CowPolicy(), w)
-    assert actions[-1] == STOP and target_distance(w, pose) < 1.0
+    assert actions[-1] == STOP and box_world.target_distance(w, pose) < 1.0
 
 
 # --------------------------------------------------------------------------- the real env
@@ -256,7 +211,7 @@ def test_blocked_moves_are_recovered():
 
 @pytest.mark.render
 def test_runs_through_the_runner_on_mini(tmp_path):
-    from vista_mani.eval.run.runner import EvalConfig, evaluate
+    from vista_mani.eval.run import EvalConfig, evaluate
 
     res = evaluate(
         EvalConfig(

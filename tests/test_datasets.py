@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from vista_mani.envs.episodes.gen.objectnav import EPISODES_PER_CATEGORY, scene_episodes, verify
-from vista_mani.envs.episodes.io import EpisodeError, load_manifest, load_split, write_split
+from vista_mani.envs.episodes.io import load_manifest, load_split, write_split
+from vista_mani.envs.episodes.schema import EpisodeError
 from vista_mani.envs.geometry import goal_field, scene_geometry
 from vista_mani.envs.scenes import splits
 from vista_mani.envs.scenes.gen.generate import generate_scene

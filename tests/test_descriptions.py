@@ -26,19 +26,35 @@ def _norm(c):
 def test_golden_parses():
     cases = {
         "the little red apple sitting on the desk next to the laptop": (
-            "Apple", "red", "small", [["on", "desk"], ["near", "Laptop"]]),
+            "Apple",
+            "red",
+            "small",
+            [["on", "desk"], ["near", "Laptop"]],
+        ),
         "the mug near the TV stand": ("Mug", None, None, [["near", "tv_stand"]]),
         "the TV next to the sofa": ("Television", None, None, [["near", "sofa"]]),
         "the trash can tucked inside the shelving unit": (
-            "GarbageCan", None, None, [["inside", "shelf"]]),
+            "GarbageCan",
+            None,
+            None,
+            [["inside", "shelf"]],
+        ),
         "the big dark red-coloured apple down on the floor somewhere in the kitchen": (
-            "Apple", "dark red", "large", [["on", "floor"], ["in", "kitchen"]]),
+            "Apple",
+            "dark red",
+            "large",
+            [["on", "floor"], ["in", "kitchen"]],
+        ),
         "the vase that is turquoise hidden under the table": (
-            "Vase", "turquoise", None, [["under", "table"]]),
+            "Vase",
+            "turquoise",
+            None,
+            [["under", "table"]],
+        ),
         "a yellow rubber duck": ("RubberDuck", None, None, []),
         "a snowman with a green scarf": ("Snowman", "green", None, []),
         "the bat beside the teapot": ("BaseballBat", None, None, [["near", "Teapot"]]),
-    }  # fmt: skip
+    }
     for text, (cat, color, size, rels) in cases.items():
         got = _norm(parse_description(text))
         assert got == {"category": cat, "color": color, "size": size, "relations": rels}, text
@@ -72,8 +88,13 @@ def test_every_phrasing_round_trips():
             got = _norm(parse_description(text))
             assert got == _norm({"category": cat, "color": "blue", "size": size}), text
             checked += 1
-    lex = {"on": d.FURNITURE_NOUNS, "near": {**d.FURNITURE_NOUNS, **d.CATEGORY_NOUNS},
-           "in": d.ROOM_NOUNS, "under": d.FURNITURE_NOUNS, "inside": d.FURNITURE_NOUNS}  # fmt: skip
+    lex = {
+        "on": d.FURNITURE_NOUNS,
+        "near": {**d.FURNITURE_NOUNS, **d.CATEGORY_NOUNS},
+        "in": d.ROOM_NOUNS,
+        "under": d.FURNITURE_NOUNS,
+        "inside": d.FURNITURE_NOUNS,
+    }
     for rel, phrases in d.RELATION_PHRASES.items():
         if rel == "on_floor":
             for p in phrases:
@@ -92,8 +113,15 @@ def test_every_phrasing_round_trips():
 def test_render_parse_random_clauses():
     rng = np.random.default_rng(0)
     cats = list(d.CATEGORY_NOUNS)
-    rels = [["on", "desk"], ["on", "floor"], ["near", "Laptop"], ["near", "tv_stand"],
-            ["in", "living_room"], ["under", "table"], ["inside", "shelf"]]  # fmt: skip
+    rels = [
+        ["on", "desk"],
+        ["on", "floor"],
+        ["near", "Laptop"],
+        ["near", "tv_stand"],
+        ["in", "living_room"],
+        ["under", "table"],
+        ["inside", "shelf"],
+    ]
     for _ in range(500):
         cl = {
             "category": cats[int(rng.integers(len(cats)))],
@@ -135,9 +163,14 @@ def _scene() -> SceneSpec:
     mug = (Part("cylinder", (0.045, 0.1), (0, 0, 0.05), color=(0.9, 0.1, 0.1, 1)),)
     under = base.instance("Mug_01")
     insts.append(
-        replace(under, id="Mug_02", position=(4.3, 3.1, 0.0), parts=mug,
-                attributes={"color": "red", "size": "large"})
-    )  # fmt: skip
+        replace(
+            under,
+            id="Mug_02",
+            position=(4.3, 3.1, 0.0),
+            parts=mug,
+            attributes={"color": "red", "size": "large"},
+        )
+    )
     return replace(base, instances=tuple(insts))
 
 
@@ -158,8 +191,12 @@ def test_relations_follow_geometry():
 
 def test_check_description_demands_exactly_the_target():
     s = _scene()
-    check_description("the mug under the table", {"category": "Mug",
-                      "relations": [["under", "table"]]}, s, "Mug_02")  # fmt: skip
+    check_description(
+        "the mug under the table",
+        {"category": "Mug", "relations": [["under", "table"]]},
+        s,
+        "Mug_02",
+    )
     with pytest.raises(DescriptionError, match="picks out"):
         check_description("the red mug", {"category": "Mug", "color": "red"}, s, "Mug_00")
     with pytest.raises(DescriptionError, match="parses to"):

@@ -10,16 +10,14 @@ import pytest
 from vista_mani.agents.nav.frontier import (
     FrontierContext,
     FrontierExplorer,
-    PlanGrid,
-    PlannerConfig,
     apply_scorer,
-    choose_action,
     cluster_frontiers,
     detect_frontiers,
-    disc_mask,
     find_frontiers,
 )
-from vista_mani.agents.nav.mapping import MOVE_AHEAD, MapConfig, OccupancyMap, Pose2D, apply_action
+from vista_mani.agents.nav.mapping import MapConfig, OccupancyMap, Pose2D, apply_action
+from vista_mani.agents.nav.planning import PlanGrid, PlannerConfig, choose_action, disc_mask
+from vista_mani.envs.actions import MOVE_AHEAD
 
 
 def hand_map(free_rects=(), wall_rects=(), size_m: float = 8.0) -> OccupancyMap:
@@ -67,7 +65,14 @@ def test_cluster_frontiers_drops_small_ones_and_orders_by_first_cell():
 
 def two_door_map() -> OccupancyMap:
     """A 2 x 2 m room around the origin, walls with one opening east and one west (equally far)."""
-    walls = [(-1.1, -1.1, 1.1, -1.0), (-1.1, 1.0, 1.1, 1.1), (-1.1, -1.1, -1.0, -0.4), (-1.1, 0.4, -1.0, 1.1), (1.0, -1.1, 1.1, -0.4), (1.0, 0.4, 1.1, 1.1)]  # fmt: skip
+    walls = [
+        (-1.1, -1.1, 1.1, -1.0),
+        (-1.1, 1.0, 1.1, 1.1),
+        (-1.1, -1.1, -1.0, -0.4),
+        (-1.1, 0.4, -1.0, 1.1),
+        (1.0, -1.1, 1.1, -0.4),
+        (1.0, 0.4, 1.1, 1.1),
+    ]
     return hand_map(free_rects=[(-1.0, -1.0, 1.0, 1.0), (-1.1, -0.4, 1.1, 0.4)], wall_rects=walls)
 
 
@@ -126,7 +131,15 @@ def test_scorer_reorders_and_must_score_every_frontier():
 
 
 def test_small_enclosed_unknown_pockets_are_not_frontiers():
-    m = hand_map(free_rects=[(-1.0, -1.0, 1.0, 1.0)], wall_rects=[(-1.1, -1.1, 1.1, -1.0), (-1.1, 1.0, 1.1, 1.1), (-1.1, -1.1, -1.0, 1.1), (1.0, -1.1, 1.1, 1.1)])  # fmt: skip
+    m = hand_map(
+        free_rects=[(-1.0, -1.0, 1.0, 1.0)],
+        wall_rects=[
+            (-1.1, -1.1, 1.1, -1.0),
+            (-1.1, 1.0, 1.1, 1.1),
+            (-1.1, -1.1, -1.0, 1.1),
+            (1.0, -1.1, 1.1, 1.1),
+        ],
+    )
     # a 20 x 20 cm hole of unknown in the middle of the room (under a stool, say)
     rc = m.to_cell(np.array([[0.3, 0.3], [0.5, 0.5]]))
     m.free[rc[0, 0] : rc[1, 0], rc[0, 1] : rc[1, 1]] = False
@@ -152,10 +165,21 @@ def drive(
     return pose, max_steps
 
 
+def room_with_wall(wall: tuple[float, float, float, float]) -> OccupancyMap:
+    """A 4 x 4 m room around the origin with its outer walls and one more ``wall`` inside."""
+    outer = [
+        (-2.1, -2.1, 2.1, -2.0),
+        (-2.1, 2.0, 2.1, 2.1),
+        (-2.1, -2.1, -2.0, 2.1),
+        (2.0, -2.1, 2.1, 2.1),
+    ]
+    return hand_map(free_rects=[(-2.0, -2.0, 2.0, 2.0)], wall_rects=[wall, *outer])
+
+
 def test_planner_reaches_a_goal_around_a_wall():
     # room 4 x 4 m, a wall at x = 0 from the south side up to y = 1.0 (a 1 m gap in the north)
-    walls = [(-0.05, -2.0, 0.05, 1.0)]
-    m = hand_map(free_rects=[(-2.0, -2.0, 2.0, 2.0)], wall_rects=walls + [(-2.1, -2.1, 2.1, -2.0), (-2.1, 2.0, 2.1, 2.1), (-2.1, -2.1, -2.0, 2.1), (2.0, -2.1, 2.1, 2.1)])  # fmt: skip
+    wall = (-0.05, -2.0, 0.05, 1.0)
+    m = room_with_wall(wall)
     grid = PlanGrid(m, PlannerConfig())
     goal = disc_mask(grid, (1.0, -1.0), 0.15) & grid.traversable
     fld = grid.travel_field(goal)
@@ -169,8 +193,8 @@ def test_planner_reaches_a_goal_around_a_wall():
 
 
 def test_unreachable_goal_gives_no_action():
-    walls = [(-0.05, -2.0, 0.05, 2.0)]  # the wall closes the room completely
-    m = hand_map(free_rects=[(-2.0, -2.0, 2.0, 2.0)], wall_rects=walls + [(-2.1, -2.1, 2.1, -2.0), (-2.1, 2.0, 2.1, 2.1), (-2.1, -2.1, -2.0, 2.1), (2.0, -2.1, 2.1, 2.1)])  # fmt: skip
+    wall = (-0.05, -2.0, 0.05, 2.0)  # the wall closes the room completely
+    m = room_with_wall(wall)
     grid = PlanGrid(m, PlannerConfig())
     fld = grid.travel_field(disc_mask(grid, (1.0, -1.0), 0.15) & grid.traversable)
     assert choose_action(grid, fld, Pose2D(-1.0, -1.0, 0.0)) == (None, None)

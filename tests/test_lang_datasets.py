@@ -7,20 +7,23 @@ from collections import Counter
 
 import pytest
 
-from vista_mani.envs.episodes.gen import langobjectnav as ld
+from vista_mani.envs.episodes.gen import langobjectnav as lang_gen
 from vista_mani.envs.episodes.io import load_manifest, load_split
 from vista_mani.envs.episodes.language import descriptions as d
+from vista_mani.envs.episodes.schema import LANGOBJECTNAV, parse_lang_split
 from vista_mani.envs.scenes.assets.uncommon import UNCOMMON_CATEGORIES
+from vista_mani.envs.scenes.catalog import get_scene
 from vista_mani.envs.scenes.gen.generate import generate_scene
 from vista_mani.envs.scenes.spec import TARGET_CATEGORIES
+from vista_mani.envs.scenes.splits import LANG_SPLITS
 from vista_mani.envs.scenes.variants import VariantError, split_variant_id, variant_scene
 
-VAL_SPLITS = ld.LANG_SPLITS
-TRAIN_SPLITS = tuple(f"train_{s}" for s in ld.LANG_SPLITS)
+VAL_SPLITS = LANG_SPLITS
+TRAIN_SPLITS = tuple(f"train_{s}" for s in LANG_SPLITS)
 
 
 def _split(name):
-    return load_split(name, ld.TASK).episodes
+    return load_split(name, LANGOBJECTNAV).episodes
 
 
 # ------------------------------------------------------------------ variants
@@ -51,7 +54,7 @@ def test_variant_contents():
 def test_hidden_placements_are_true_of_the_geometry():
     h = variant_scene("val_002~hidden")
     c = variant_scene("val_002~hidden_control")
-    shapes_h, shapes_c = d._shapes(h), d._shapes(c)
+    shapes_h, shapes_c = d.scene_shapes(h), d.scene_shapes(c)
     n = 0
     for t in h.targets():
         if "placement" not in t.attributes:
@@ -73,12 +76,12 @@ def test_variant_ids():
     with pytest.raises(VariantError, match="bogus"):
         split_variant_id("val_003~bogus")
     with pytest.raises(ValueError, match="not a langobjectnav split"):
-        ld.parse_split("val")
+        parse_lang_split("val")
 
 
 # ------------------------------------------------------------------ committed data sets
 def test_split_sizes_and_manifest():
-    man = load_manifest(ld.TASK)
+    man = load_manifest(LANGOBJECTNAV)
     for name in VAL_SPLITS:
         eps = _split(name)
         assert len(eps) == 360, name
@@ -117,7 +120,7 @@ def test_checker_passes_on_every_episode(name):
 
     The train splits are marked slow (about a minute each: their 60 variant scenes are regenerated)."""
     for ep in _split(name):
-        ld.check_episode(ep)
+        lang_gen.check_episode(ep)
         assert len(set(ep["descriptions"])) >= 2 or ep["lang_split"] == "uncommon"
         assert math.isfinite(ep["shortest_path_length"]) and ep["shortest_path_length"] >= 0.5
 
@@ -127,12 +130,12 @@ def test_distractor_splits_need_their_clauses():
     ambiguous = 0
     for ep in _split("appearance_distractors")[:60]:
         cl = dict(ep["description_clauses"][0], color=None, size=None)
-        ambiguous += len(d.referents(cl, ld.get_scene(ep["scene"]))) > 1
+        ambiguous += len(d.referents(cl, get_scene(ep["scene"]))) > 1
     assert ambiguous == 60
     ambiguous = 0
     for ep in _split("spatial_distractors")[:60]:
         cl = dict(ep["description_clauses"][0], relations=[])
-        ambiguous += len(d.referents(cl, ld.get_scene(ep["scene"]))) > 1
+        ambiguous += len(d.referents(cl, get_scene(ep["scene"]))) > 1
     assert ambiguous == 60
 
 
@@ -149,7 +152,7 @@ def test_phrasings_in_use():
 
 
 def test_generation_is_deterministic():
-    eps, _ = ld.scene_episodes("val_000", "spatial_distractors")
+    eps, _ = lang_gen.scene_episodes("val_000", "spatial_distractors")
     for e in eps:
         e.pop("_order")
     committed = [e for e in _split("spatial_distractors") if e["scene"].startswith("val_000")]

@@ -11,8 +11,8 @@ import pytest
 
 import vista_mani.envs  # noqa: F401  (registers the environments)
 from vista_mani.envs.actions import STOP
-from vista_mani.envs.episodes.gen import langobjectnav as ld
 from vista_mani.envs.episodes.io import load_split
+from vista_mani.envs.episodes.schema import LANGOBJECTNAV
 
 
 @pytest.mark.render
@@ -37,13 +37,19 @@ def test_wrong_split_name_is_named():
 
 @pytest.mark.render
 def test_oracle_succeeds_on_mini_via_runner(tmp_path):
-    from vista_mani.eval.run.runner import EvalConfig, evaluate
+    from vista_mani.eval.run import EvalConfig, evaluate
 
     res = evaluate(
-        EvalConfig(out=tmp_path / "run", env_id="VistaLangObjectNav-v1", split="mini",
-                   agent="oracle", workers=0, progress=False)
-    )  # fmt: skip
-    mini = load_split("mini", ld.TASK).episodes
+        EvalConfig(
+            out=tmp_path / "run",
+            env_id="VistaLangObjectNav-v1",
+            split="mini",
+            agent="oracle",
+            workers=0,
+            progress=False,
+        )
+    )
+    mini = load_split("mini", LANGOBJECTNAV).episodes
     assert res.summary["episodes"] == len(mini) and res.errors == 0
     assert res.summary["metrics"]["success"]["mean"] == 1.0
     for r in res.records:
@@ -56,7 +62,7 @@ def test_oracle_succeeds_on_mini_via_runner(tmp_path):
 def test_stopping_at_the_distractor_fails():
     """Play an appearance-distractor episode retargeted at the distractor: its oracle reaches the
     distractor, and Stop there is a failure for the original episode's target."""
-    ep = next(e for e in load_split("appearance_distractors", ld.TASK).episodes)
+    ep = next(e for e in load_split("appearance_distractors", LANGOBJECTNAV).episodes)
     other = ep["target_instance_id"].replace("_00", "_01")
     env = gym.make("VistaLangObjectNav-v1", split="appearance_distractors", privileged=True)
     try:
@@ -70,14 +76,17 @@ def test_stopping_at_the_distractor_fails():
                 break
             obs, _, _, _, info = env.step(a)
         assert int(obs["oracle_action"][0]) == STOP
-        pose = u._states[0].pose
+        pose = u.episode_states[0].pose
         poses.append(pose)
         # same pose, the real target: not a success
-        start = dict(ep, initial_position={"x": pose.x, "y": pose.y, "z": 0.0},
-                     initial_orientation=int(round(pose.yaw)) % 360, shortest_path_length=1.0)  # fmt: skip
+        start = dict(
+            ep,
+            initial_position={"x": pose.x, "y": pose.y, "z": 0.0},
+            initial_orientation=int(round(pose.yaw)) % 360,
+            shortest_path_length=1.0,
+        )
         obs, info = env.reset(options={"episode": start})
-        u._states[0].pose = pose
-        u._teleport()
+        u.teleport([pose])
         obs, _, term, _, info = env.step(STOP)
         assert bool(term) and not bool(info["success"])
     finally:

@@ -10,9 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vista_mani.envs.episodes.gen import r2r as D
-from vista_mani.envs.episodes.io import EpisodeError, load_manifest, load_split
+from vista_mani.envs.episodes.gen import r2r as r2r_gen
+from vista_mani.envs.episodes.io import load_manifest, load_split
 from vista_mani.envs.episodes.language import routes
+from vista_mani.envs.episodes.schema import R2R_SPLITS, EpisodeError, validate_r2r_episode
+from vista_mani.envs.r2r_goal import ORACLE_GOAL_RADIUS, goal_geometry
 
 SCENE = "val_000"
 
@@ -26,10 +28,10 @@ def mini():
 
 
 def test_committed_files_verify_against_manifest():
-    assert D.verify(list(D.SPLITS)) == []
+    assert r2r_gen.verify(list(R2R_SPLITS)) == []
     man = load_manifest("r2r")
-    assert man["task"] == "r2r" and man["generator_version"] == D.GENERATOR_VERSION
-    for split in D.SPLITS:
+    assert man["task"] == "r2r" and man["generator_version"] == r2r_gen.GENERATOR_VERSION
+    for split in R2R_SPLITS:
         entry = man["splits"][split]
         assert entry["episodes"] == len(load_split(split, task="r2r").episodes) > 0
         assert entry["rejected"]["follower_failed"] >= 0
@@ -37,8 +39,8 @@ def test_committed_files_verify_against_manifest():
 
 def test_mini_is_the_val_unseen_prefix(mini):
     val = load_split("val_unseen", task="r2r")
-    assert len(mini.episodes) == D.MINI_EPISODES
-    assert mini.episodes == val.episodes[: D.MINI_EPISODES]
+    assert len(mini.episodes) == r2r_gen.MINI_EPISODES
+    assert mini.episodes == val.episodes[: r2r_gen.MINI_EPISODES]
     # the prefix is representative: it spans several scenes
     assert len({e["scene"] for e in mini.episodes}) >= 4
 
@@ -66,29 +68,29 @@ def test_generation_deterministic_for_one_scene():
     assert a == b and ra == rb and len(a) == routes.ROUTES_PER_SCENE["val_unseen"][1]
     # and the committed split holds exactly those episodes (minus follower rejections) for the scene
     committed = [e for e in load_split("val_unseen", task="r2r").episodes if e["scene"] == SCENE]
-    kept, _, _ = D._scene_job(("val_unseen", SCENE))
+    kept, _, _ = r2r_gen.scene_episodes(SCENE, "val_unseen")
     assert committed == kept
 
 
 def test_validation_names_the_field(mini):
     ep = dict(mini.episodes[0])
-    D.validate_r2r_episode(ep)
+    validate_r2r_episode(ep)
     bad = {**ep, "reference_path": [[0.0, 0.0, 0.0]]}
     with pytest.raises(EpisodeError, match="reference_path"):
-        D.validate_r2r_episode(bad)
+        validate_r2r_episode(bad)
     bad = {**ep, "instruction": "something else"}
     with pytest.raises(EpisodeError, match="instruction"):
-        D.validate_r2r_episode(bad)
+        validate_r2r_episode(bad)
     bad = {k: v for k, v in ep.items() if k != "goal_position"}
     with pytest.raises(EpisodeError, match="goal_position"):
-        D.validate_r2r_episode(bad)
+        validate_r2r_episode(bad)
 
 
 def test_geometric_oracle_wins_mini_and_follows_the_reference(mini):
     for ep in mini.episodes:
-        run = D.simulate_oracle(ep)
+        run = r2r_gen.simulate_oracle(ep)
         assert run.success, ep["id"]
-        assert run.distance_to_goal < D.ORACLE_GOAL_RADIUS + 1e-6
+        assert run.distance_to_goal < ORACLE_GOAL_RADIUS + 1e-6
         assert run.ndtw > 0.85, (ep["id"], run.ndtw)
 
 
@@ -98,7 +100,7 @@ def test_distance_to_goal_is_geodesic(mini):
 
     ep = mini.episodes[0]
     geom = scene_geometry(generate_scene(ep["scene"]).to_json(), 0.18, 0.88)
-    goal = D.goal_geometry(geom, ep)
+    goal = goal_geometry(geom, ep)
     p = ep["initial_position"]
     # at the start it is the episode's shortest-path length; at the goal 0
     assert goal.distance(geom, p["x"], p["y"]) == pytest.approx(
@@ -124,8 +126,17 @@ def test_make_reset_step_without_arguments():
         assert env.unwrapped.split == "val_unseen" and env.unwrapped.TASK == "r2r"
         obs, info = env.reset(seed=0)
         assert {"rgb", "depth", "intrinsics", "camera_pose", "horizon"} <= set(obs)
-        for k in ("success", "stopped", "distance_to_goal", "horizontal_distance", "agent_pose",
-                  "target_visible", "target_pixels", "target_in_view", "action_success"):  # fmt: skip
+        for k in (
+            "success",
+            "stopped",
+            "distance_to_goal",
+            "horizontal_distance",
+            "agent_pose",
+            "target_visible",
+            "target_pixels",
+            "target_in_view",
+            "action_success",
+        ):
             assert k in info, k
         assert not bool(info["target_visible"]) and int(info["target_pixels"]) == 0
         obs, _, term, trunc, info = env.step(1)
@@ -161,7 +172,7 @@ def test_stop_far_from_goal_fails(mini):
 
 @pytest.mark.render
 def test_oracle_succeeds_on_mini_via_runner(tmp_path, mini):
-    from vista_mani.eval.run.runner import EvalConfig, evaluate
+    from vista_mani.eval.run import EvalConfig, evaluate
 
     res = evaluate(
         EvalConfig(

@@ -77,7 +77,7 @@ def make_input(n: int, step: int) -> ReasoningInput:
                 ("distance_m", 1.0 + i),
                 ("previous", 0.0),
             ),
-        )  # fmt: skip
+        )
         for i, k in enumerate("ABCD"[:n])
     )
     return ReasoningInput(
@@ -100,15 +100,32 @@ def write_run(root: Path, pts, split: str = "train", episodes: int = 1) -> Path:
     eps = []
     for e in range(episodes):
         eid = f"{SCENE}_{TARGET}_{e}"
-        eps.append({"episode_id": eid, "episode_index": e, "scene": SCENE, "split": split,
-                    "task": "objectnav", "preset": "cow", "agent": "vista",
-                    "target_instance_id": TARGET, "target_category": "AlarmClock",
-                    "trajectory": [[START[0], START[1], 0.0, START[2], 0.0]]})  # fmt: skip
+        eps.append(
+            {
+                "episode_id": eid,
+                "episode_index": e,
+                "scene": SCENE,
+                "split": split,
+                "task": "objectnav",
+                "preset": "cow",
+                "agent": "vista",
+                "target_instance_id": TARGET,
+                "target_category": "AlarmClock",
+                "trajectory": [[START[0], START[1], 0.0, START[2], 0.0]],
+            }
+        )
         rows = []
         for t, pts_t in enumerate([[p_eu, p_geo], [p_geo, p_eu, p_geo], [p_geo]]):
             inp = make_input(len(pts_t), t)
-            rows.append({"t": t, "choice": "A", "probs": {}, "reasoning_input": asdict(inp),
-                         "candidates_xy": world_to_start(np.array(pts_t))})  # fmt: skip
+            rows.append(
+                {
+                    "t": t,
+                    "choice": "A",
+                    "probs": {},
+                    "reasoning_input": asdict(inp),
+                    "candidates_xy": world_to_start(np.array(pts_t)),
+                }
+            )
         rows.append({"t": 3, "reasoning_input": None, "candidates_xy": None})
         (root / "traces" / f"{eid}.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     (root / "episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in eps))
@@ -155,9 +172,9 @@ def test_train_and_ship_decision_end_to_end(tmp_path, disagreeing_points):
     run = write_run(tmp_path / "run", disagreeing_points, episodes=3)
     p = rt.add_arguments(argparse.ArgumentParser())
     ship, card = tmp_path / "ship", tmp_path / "card.json"
-    args = p.parse_args(["--runs", str(run), "--out", str(tmp_path / "out"), "--holdout-every",
-                         "3", "--full-steps", "2", "--lora-steps", "2", "--ship-dir", str(ship),
-                         "--card", str(card)])  # fmt: skip
+    argv = ["--runs", str(run), "--out", str(tmp_path / "out"), "--ship-dir", str(ship)]
+    argv += ["--card", str(card), "--holdout-every", "3", "--full-steps", "2", "--lora-steps", "2"]
+    args = p.parse_args(argv)
     assert rt.cli(args) == 0
     c = json.loads(card.read_text())
     m = c["metrics_heldout"]

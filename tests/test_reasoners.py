@@ -38,14 +38,13 @@ from vista_mani.agents.vista.reasoning.base import (  # noqa: E402
     format_response,
     parse_response,
 )
-from vista_mani.agents.vista.reasoning.hf import (  # noqa: E402
-    HFReasoner,
+from vista_mani.agents.vista.reasoning.hf import HFReasoner, render_chat  # noqa: E402
+from vista_mani.agents.vista.reasoning.openai_client import OpenAIReasoner  # noqa: E402
+from vista_mani.offline.reasoner_lora import (  # noqa: E402
     build_tiny_llama,
     evaluate_choices,
     finetune_lora,
-    render_chat,
 )
-from vista_mani.agents.vista.reasoning.openai_client import OpenAIReasoner  # noqa: E402
 from vista_mani.paths import MODELS_DIR  # noqa: E402
 
 TRACE = {

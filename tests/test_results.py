@@ -155,7 +155,12 @@ def test_provenance_fields():
 
 
 def test_summary_schema_and_nan_free(tmp_path):
-    recs = [rec(0), rec(1, success=False, cat="Apple", dtg=None), rec(2, cat="Apple"), rec(3, term="error", success=False, mode="error")]  # fmt: skip
+    recs = [
+        rec(0),
+        rec(1, success=False, cat="Apple", dtg=None),
+        rec(2, cat="Apple"),
+        rec(3, term="error", success=False, mode="error"),
+    ]
     s = R.write_summary(tmp_path, recs, prov(), order=["e3", "e2", "e1", "e0"], seed=0)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk == s

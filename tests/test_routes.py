@@ -3,9 +3,7 @@
 import numpy as np
 import pytest
 
-from vista_mani.envs.episodes.io import validate_episode
 from vista_mani.envs.episodes.language.routes import (
-    CAMERA_HEIGHT,
     LANDMARK_DISTANCE,
     MAX_LENGTH,
     MIN_LENGTH,
@@ -18,7 +16,9 @@ from vista_mani.envs.episodes.language.routes import (
     scene_routes,
     side_of,
 )
+from vista_mani.envs.episodes.schema import validate_episode
 from vista_mani.envs.geometry import scene_geometry
+from vista_mani.envs.presets import CAMERA_HEIGHT
 from vista_mani.envs.scenes.gen.generate import generate_scene
 
 SCENES = ("val_000", "train_000")

@@ -11,20 +11,17 @@ from scipy import ndimage
 from vista_mani.envs.scenes import splits, styles
 from vista_mani.envs.scenes.assets import furniture as fur
 from vista_mani.envs.scenes.assets import meshes, textures
-from vista_mani.envs.scenes.gen import generate as scene_gen
-from vista_mani.envs.scenes.gen.generate import (
-    AGENT_RADIUS,
-    FLOOR_TARGET_GAP,
-    PLACEMENT_PRIORS,
-    footprint,
-    generate_scene,
-    rect_inside,
-    rects_overlap,
-)
+from vista_mani.envs.scenes.gen.furniture_plan import WALL_RULES, AcrossFrom, furniture_plan
+from vista_mani.envs.scenes.gen.generate import generate_scene
+from vista_mani.envs.scenes.gen.navigation import AGENT_RADIUS
+from vista_mani.envs.scenes.gen.priors import PLACEMENT_PRIORS
+from vista_mani.envs.scenes.gen.rects import Rect, footprint, rect_inside, rects_overlap
+from vista_mani.envs.scenes.gen.targets import FLOOR_TARGET_GAP
 from vista_mani.envs.scenes.spec import (
     FURNITURE_TYPES,
     ROOM_TYPES,
     TARGET_CATEGORIES,
+    Instance,
     Part,
     SceneSpec,
 )
@@ -94,7 +91,7 @@ def test_json_round_trip(sid):
 
 
 def test_determinism():
-    raw = scene_gen.generate_scene.__wrapped__
+    raw = generate_scene.__wrapped__
     for sid in ("train_005", "val_002", "test_007"):
         assert raw(sid).to_json() == raw(sid).to_json() == generate_scene(sid).to_json()
 
@@ -136,7 +133,7 @@ def _wall_rects(s):
             continue
         for p in inst.parts:
             x, y = inst.position[0] + p.pos[0], inst.position[1] + p.pos[1]
-            out.append(scene_gen.Rect(x, y, p.size[0] / 2, p.size[1] / 2))
+            out.append(Rect(x, y, p.size[0] / 2, p.size[1] / 2))
     return out
 
 
@@ -160,9 +157,9 @@ def test_furniture_footprints(all_scenes):
         # doorways keep a clear zone on both sides
         for d in s.doors:
             zone = (
-                scene_gen.Rect(d.center[0], d.center[1], d.width / 2, 0.9)
+                Rect(d.center[0], d.center[1], d.width / 2, 0.9)
                 if d.axis == "x"
-                else scene_gen.Rect(d.center[0], d.center[1], 0.9, d.width / 2)
+                else Rect(d.center[0], d.center[1], 0.9, d.width / 2)
             )
             assert not any(rects_overlap(zone, r.grow(-TOL)) for r in rects), s.scene_id
 
@@ -227,9 +224,9 @@ def test_doors_connect_rooms(all_scenes):
                 if w.hx * 2 > 0.2 and w.hy * 2 > 0.2:
                     continue
                 seg = (
-                    scene_gen.Rect(d.center[0], d.center[1], d.width / 2 - 0.01, 0.2)
+                    Rect(d.center[0], d.center[1], d.width / 2 - 0.01, 0.2)
                     if d.axis == "x"
-                    else scene_gen.Rect(d.center[0], d.center[1], 0.2, d.width / 2 - 0.01)
+                    else Rect(d.center[0], d.center[1], 0.2, d.width / 2 - 0.01)
                 )
                 assert not rects_overlap(seg, w), (s.scene_id, d)
         seen, todo = {ids[0]}, [ids[0]]
@@ -287,6 +284,20 @@ def test_priors_are_data():
             )
 
 
+@pytest.mark.parametrize("room_type", ROOM_TYPES)
+def test_furniture_plans_refer_to_earlier_pieces(room_type):
+    for draw in (0, 1):  # a bedroom's plan depends on one draw
+        rng = np.random.default_rng(draw)
+        for studio in (False, True):
+            plan = furniture_plan(room_type, rng, studio)
+            assert all(step.ftype in FURNITURE_TYPES and 0 < step.prob <= 1 for step in plan)
+            for k, step in enumerate(plan):
+                of = getattr(step.rule, "of", None)
+                assert of is None or 0 <= of < k, (room_type, k, step)
+                if isinstance(step.rule, AcrossFrom):
+                    assert isinstance(plan[of].rule, WALL_RULES)  # it remembers its wall
+
+
 def test_part_triangles(all_scenes):
     seen = set()
     for s in all_scenes[:20]:
@@ -337,7 +348,7 @@ def test_objects_base_and_variation():
         for size in ("small", "large"):
             parts, attrs = build_target(cat, rng, size=size)
             lo, hi = meshes.instance_local_bounds(
-                scene_gen.Instance("x", "target", cat, (0, 0, 0), 0.0, parts)
+                Instance("x", "target", cat, (0, 0, 0), 0.0, parts)
             )
             assert abs(lo[2]) < 1e-6 and abs(lo[0] + hi[0]) < 1e-6 and abs(lo[1] + hi[1]) < 1e-6
             heights.add(round(float(hi[2]), 3))

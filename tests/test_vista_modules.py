@@ -16,13 +16,13 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("diffusers")
 
-from vista_mani.agents.vista.imagination import diffusion as D  # noqa: E402
+from vista_mani.agents.vista.imagination import diffusion  # noqa: E402
 from vista_mani.agents.vista.imagination.base import (  # noqa: E402
     CachedImaginer,
     ImaginationError,
     make_imaginer,
 )
-from vista_mani.agents.vista.models import paf as P  # noqa: E402
+from vista_mani.agents.vista.models import paf  # noqa: E402
 from vista_mani.agents.vista.models.resnet import ResNet18, load_torchvision_weights  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -91,7 +91,7 @@ def test_matches_torchvision_when_installed():
 # ----------------------------------------------------------------------------- PAF
 def test_paf_shapes_loss_and_roundtrip(tmp_path):
     torch.manual_seed(0)
-    m = P.PerceptualAlignmentFilter()
+    m = paf.PerceptualAlignmentFilter()
     x = torch.rand(2, 3, 112, 112)
     out = m(x, x, x)
     assert out.shape == (2, 1, 56, 56)
@@ -101,20 +101,20 @@ def test_paf_shapes_loss_and_roundtrip(tmp_path):
     with torch.no_grad():
         a, b = m(x, x, x), m(x, torch.zeros_like(x), torch.zeros_like(x))
     assert not torch.allclose(a, b)
-    size = P.save_weights(tmp_path / "paf.pt", m, 0.4, {"note": "test"})
+    size = paf.save_weights(tmp_path / "paf.pt", m, 0.4, {"note": "test"})
     assert size < 8e6  # fp16
-    m2, thr = P.load_weights(tmp_path / "paf.pt")
+    m2, thr = paf.load_weights(tmp_path / "paf.pt")
     assert thr == 0.4
     with torch.no_grad():
         assert torch.allclose(torch.sigmoid(m2(x, x, x)), torch.sigmoid(a), atol=2e-2)
     with pytest.raises(ValueError, match="does not exist"):
-        P.load_weights(tmp_path / "missing.pt")
+        paf.load_weights(tmp_path / "missing.pt")
 
 
 def test_paf_cached_imagined_features_match_the_full_forward():
     """The agent encodes I_SD / I_inpaint once per refresh; the map and embeddings must not change."""
     torch.manual_seed(1)
-    m = P.PerceptualAlignmentFilter().eval()
+    m = paf.PerceptualAlignmentFilter().eval()
     o, sd, inp = torch.rand(3, 1, 3, 112, 112)
     with torch.no_grad():
         full, e_o, e_sd = m(o, sd, inp, return_embeddings=True)
@@ -133,9 +133,9 @@ def test_paf_loss_prefers_the_right_mask():
     t = torch.zeros(1, 1, 8, 8)
     t[..., 2:5, 2:5] = 1
     good = (t * 2 - 1) * 8
-    assert P.loss_fn(good, t) < 0.1 < P.loss_fn(-good, t)
+    assert paf.loss_fn(good, t) < 0.1 < paf.loss_fn(-good, t)
     empty = torch.zeros(1, 1, 8, 8)
-    assert P.loss_fn(torch.full_like(empty, 5.0), empty) > P.loss_fn(
+    assert paf.loss_fn(torch.full_like(empty, 5.0), empty) > paf.loss_fn(
         torch.full_like(empty, -5.0), empty
     )
 
@@ -157,27 +157,27 @@ def test_mask_metrics():
 
 
 # ----------------------------------------------------------------------------- diffusion
-TINY = D.DiffusionConfig(image_size=16, block_out_channels=(16, 32), attention_head_dim=8)
+TINY = diffusion.DiffusionConfig(image_size=16, block_out_channels=(16, 32), attention_head_dim=8)
 
 
 def test_caption_phrases():
-    assert D.caption_phrases("a kitchen with an oak counter and a red mug") == [
+    assert diffusion.caption_phrases("a kitchen with an oak counter and a red mug") == [
         "a kitchen with an oak counter and a red mug",
         "a kitchen",
         "an oak counter",
         "a red mug",
     ]
-    assert D.caption_phrases("  a  red mug ") == ["a red mug"]
+    assert diffusion.caption_phrases("  a  red mug ") == ["a red mug"]
     with pytest.raises(ImaginationError, match="empty"):
-        D.caption_phrases("   ")
+        diffusion.caption_phrases("   ")
 
 
 @pytest.fixture(scope="module")
 def tiny_diffusion(tmp_path_factory) -> Path:
     torch.manual_seed(0)
-    unet = D.build_unet(TINY)
+    unet = diffusion.build_unet(TINY)
     path = tmp_path_factory.mktemp("diff") / "tiny.pt"
-    D.save_weights(path, unet, TINY, {"note": "random"})
+    diffusion.save_weights(path, unet, TINY, {"note": "random"})
     return path
 
 
@@ -188,7 +188,7 @@ def test_diffusion_imaginer_is_deterministic_and_inpaints(tiny_diffusion):
     assert np.array_equal(a, im.imagine("a kitchen with a red mug", seed=1))
     assert not np.array_equal(a, im.imagine("a kitchen with a red mug", seed=2))
     obs = np.random.default_rng(0).integers(0, 256, (40, 40, 3), dtype=np.uint8)
-    mask = D.inpaint_mask(obs.shape[:2])
+    mask = diffusion.inpaint_mask(obs.shape[:2])
     out = im.inpaint(obs, mask, "a red mug", seed=0)
     assert out.shape == obs.shape
     assert np.array_equal(out[~mask], obs[~mask])
@@ -208,7 +208,7 @@ def test_cache_hits_on_rerun(tiny_diffusion, tmp_path):
     b = c.imagine("a bedroom with a bed", 3)
     assert np.array_equal(a, b) and (c.hits, c.misses) == (1, 1)
     obs = np.zeros((16, 16, 3), np.uint8)
-    m = D.inpaint_mask((16, 16))
+    m = diffusion.inpaint_mask((16, 16))
     c.inpaint(obs, m, "a bed", 0)
     c.inpaint(obs, m, "a bed", 0)
     assert (c.hits, c.misses) == (2, 2)
@@ -261,9 +261,9 @@ def _weights(path: Path) -> dict:
 
 
 def test_diffusion_training_resumes_bit_exactly(data_dir, tmp_path):
-    from vista_mani.offline import diffusion_train as DT
+    from vista_mani.offline import diffusion_train
 
-    base = DT.TrainConfig(
+    base = diffusion_train.TrainConfig(
         data=str(data_dir),
         steps=4,
         batch=4,
@@ -275,13 +275,13 @@ def test_diffusion_training_resumes_bit_exactly(data_dir, tmp_path):
     )
 
     def run(name: str, **kw) -> Path:
-        cfg = DT.replace(
+        cfg = diffusion_train.replace(
             base,
             out=str(tmp_path / name / "imagination_diffusion.pt"),
             work=str(tmp_path / name),
             **kw,
         )
-        DT.train(cfg, progress=False)
+        diffusion_train.train(cfg, progress=False)
         return Path(cfg.out)
 
     straight = run("a")
@@ -291,9 +291,11 @@ def test_diffusion_training_resumes_bit_exactly(data_dir, tmp_path):
     priors = json.loads((straight.parent / "caption_priors.json").read_text())
     assert priors["room_of_goal"]["Mug"] == "kitchen"
     # interrupted after 2 steps (stop_at keeps the 4-step schedule), then resumed
-    cfg_b = DT.replace(base, out=str(tmp_path / "b" / "w.pt"), work=str(tmp_path / "b"), stop_at=2)
-    DT.train(cfg_b, progress=False)
-    DT.train(DT.replace(cfg_b, stop_at=0), resume=True, progress=False)
+    cfg_b = diffusion_train.replace(
+        base, out=str(tmp_path / "b" / "w.pt"), work=str(tmp_path / "b"), stop_at=2
+    )
+    diffusion_train.train(cfg_b, progress=False)
+    diffusion_train.train(diffusion_train.replace(cfg_b, stop_at=0), resume=True, progress=False)
     wa, wb = _weights(straight), _weights(Path(cfg_b.out))
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
     # the trained weights load as a backend
@@ -313,7 +315,7 @@ def test_retrieval_backend(data_dir, tmp_path):
     img = im.imagine("a kitchen with a counter and a green mug")
     assert img.shape == (16, 16, 3) and img[6, 6, 1] > 150  # the green square
     obs = np.zeros((32, 32, 3), np.uint8)
-    m = D.inpaint_mask((32, 32))
+    m = diffusion.inpaint_mask((32, 32))
     out = im.inpaint(obs, m, "a red mug")
     assert np.array_equal(out[~m], obs[~m]) and out[m].any()
 
@@ -321,7 +323,7 @@ def test_retrieval_backend(data_dir, tmp_path):
 def test_paf_training_runs_and_resumes(data_dir, tmp_path):
     from vista_mani.agents.localizers.learned import TextEmbedder
     from vista_mani.agents.vista.imagination.retrieval import build_index
-    from vista_mani.offline import paf_train as PT
+    from vista_mani.offline import paf_train
 
     data = dict(np.load(data_dir / "train.npz"))
     idx = tmp_path / "idx.npz"
@@ -331,17 +333,24 @@ def test_paf_training_runs_and_resumes(data_dir, tmp_path):
     imagination.register_imaginer(
         "retrieval_test", lambda: make_imaginer("retrieval", index=str(idx))
     )
-    base = PT.TrainConfig(
-        data=str(data_dir), imagination="retrieval_test", steps=4, batch=2, eval_every=2,
-        threads=1, time_limit_min=0,
-    )  # fmt: skip
-    a = PT.replace(base, out=str(tmp_path / "a" / "paf.pt"), work=str(tmp_path / "a"))
-    card = PT.train(a, progress=False)
+    base = paf_train.TrainConfig(
+        data=str(data_dir),
+        imagination="retrieval_test",
+        steps=4,
+        batch=2,
+        eval_every=2,
+        threads=1,
+        time_limit_min=0,
+    )
+    a = paf_train.replace(base, out=str(tmp_path / "a" / "paf.pt"), work=str(tmp_path / "a"))
+    card = paf_train.train(a, progress=False)
     assert card["steps"] == 4 and 0.0 < card["threshold"] < 1.0
     assert set(card["holdout_train"]) == {"full", "observation_only"}
-    b = PT.replace(base, out=str(tmp_path / "b" / "paf.pt"), work=str(tmp_path / "b"), stop_at=2)
-    PT.train(b, progress=False)
-    PT.train(PT.replace(b, stop_at=0), resume=True, progress=False)
+    b = paf_train.replace(
+        base, out=str(tmp_path / "b" / "paf.pt"), work=str(tmp_path / "b"), stop_at=2
+    )
+    paf_train.train(b, progress=False)
+    paf_train.train(paf_train.replace(b, stop_at=0), resume=True, progress=False)
     wa, wb = _weights(Path(a.out)), _weights(Path(b.out))
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
 

@@ -1,13 +1,29 @@
-"""The ``vista-mani`` command line.
+"""The ``vista-mani`` command line: every command, in the order of the data flow.
+
+Evaluate and compare::
 
     vista-mani eval --env VistaObjectNav-v1 --split val --agent oracle --episodes 100 --workers 2 \\
         --out runs/oracle-val [--preset cow] [--seed 0] [--resume] [--video] [--agent-opt k=v ...]
     vista-mani report runs/oracle-val runs/random-val --out docs/report.md
     vista-mani agents list
-    vista-mani datasets generate [--task objectnav|langobjectnav|r2r] [--splits val mini] [--root DIR] [--workers N]
+
+Episode data sets (``vista_mani.envs.episodes``)::
+
+    vista-mani datasets generate [--task objectnav|langobjectnav|r2r] [--splits val mini] [--root DIR]
     vista-mani datasets verify [--task objectnav|langobjectnav|r2r] [--splits val] [--root DIR]
     vista-mani datasets stats [--task objectnav|langobjectnav|r2r|all] [--out docs/datasets]
-    vista-mani data cooccurrence | data localizer [...] ; vista-mani train localizer [...]
+
+Offline pipelines (``vista_mani.offline``: model data -> training -> ``vista_mani/data/models/``)::
+
+    vista-mani data cooccurrence | data localizer | data imagine
+    vista-mani train localizer | train imagination | train paf | train ais | train reasoner
+
+Results pages (``vista_mani.eval.pages``; they run their own evaluations, resumable)::
+
+    vista-mani results baselines | results vista | results localizer | results imagination
+
+``data``, ``train`` and ``results`` subcommands are listed in :data:`DATA_COMMANDS`,
+:data:`TRAIN_COMMANDS` and :data:`RESULTS_COMMANDS`; their modules are imported only when used.
 
 Exit status: 0 on success, 1 when a run or check fails, 2 for bad input (the message names the
 option, file or field and the value; nothing is half written).
@@ -20,6 +36,7 @@ import importlib
 import os
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 EXIT_FAIL = 1
 EXIT_USAGE = 2
@@ -66,7 +83,7 @@ def _error(prog: str, msg: str, code: int) -> int:
 def cmd_eval(args: argparse.Namespace) -> int:
     from vista_mani.agents.api import parse_agent_opts
     from vista_mani.eval import results as R
-    from vista_mani.eval.run.runner import EvalConfig, EvalConfigError, WorkerStartError, evaluate
+    from vista_mani.eval.run import EvalConfig, EvalConfigError, WorkerStartError, evaluate
 
     prog = "vista-mani eval"
     try:
@@ -145,12 +162,12 @@ def cmd_agents_list(args: argparse.Namespace) -> int:
 def _datasets(args: argparse.Namespace, fn_name: str) -> int:
     prog = f"vista-mani datasets {args.datasets_cmd}"
     try:
-        dataset_gen = importlib.import_module("vista_mani.envs.episodes.gen.objectnav")
+        dataset_gen = importlib.import_module("vista_mani.envs.episodes.gen.commands")
     except ImportError as e:
         return _error(prog, f"the data set generator is not available ({e})", EXIT_FAIL)
     fn = getattr(dataset_gen, fn_name, None)
     if fn is None:
-        return _error(prog, f"vista_mani.envs.episodes.gen.objectnav has no {fn_name}()", EXIT_FAIL)
+        return _error(prog, f"vista_mani.envs.episodes.gen.commands has no {fn_name}()", EXIT_FAIL)
     try:
         rc = fn(args)
     except (KeyError, ValueError, FileNotFoundError) as e:
@@ -167,7 +184,7 @@ def cmd_datasets_verify(args: argparse.Namespace) -> int:
 
 
 def cmd_datasets_stats(args: argparse.Namespace) -> int:
-    from vista_mani.eval.pages.datasets import stats_cli
+    from vista_mani.eval.pages.datasets.command import stats_cli
 
     try:
         return int(stats_cli(args) or 0)
@@ -178,50 +195,107 @@ def cmd_datasets_stats(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- parser
 
 
-#: ``vista-mani data NAME`` / ``vista-mani train NAME``: (module, add-arguments function, run function,
-#: help). Modules are imported only when their subcommand is used, so the CLI stays fast.
-DATA_COMMANDS: dict[str, tuple[str, str, str, str]] = {
-    "cooccurrence": ("vista_mani.offline.cooccurrence", "add_arguments", "cli",
-                     "object-furniture co-occurrence statistics of the train scenes (commonsense scorer)"),
-    "localizer": ("vista_mani.offline.localizer_data", "add_data_arguments", "data_cli",
-                  "render frames + masks from train/val scenes for the learned localizer"),
-    "imagine": ("vista_mani.offline.imagination_data", "add_arguments", "cli",
-                "render goal views + captions and the alignment filter's observations + masks"),
-}  # fmt: skip
-RESULTS_COMMANDS: dict[str, tuple[str, str, str, str]] = {
-    "baselines": ("vista_mani.eval.pages.baselines", "add_arguments", "cli",
-                  "evaluate the baselines on val ObjectNav and the Pasture splits; write docs/baselines.md"),
-    "vista": ("vista_mani.eval.pages.vista", "add_arguments", "cli",
-              "evaluate VISTA, its ablations and the baselines on the three tasks; write docs/results.md"),
-    "localizer": ("vista_mani.offline.localizer_train", "add_evaluate_arguments",
-                  "evaluate_cli", "mask IoU of the learned localizer on the val frames"),
-    "imagination": ("vista_mani.offline.imagination_measure", "add_arguments", "cli",
-                    "measure the imagination model and the alignment filter on val; contact sheet"),
-}  # fmt: skip
-TRAIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
-    "localizer": ("vista_mani.offline.localizer_train", "add_train_arguments", "train_cli",
-                  "train the learned text-conditioned localizer and write its shipped weights"),
-    "imagination": ("vista_mani.offline.diffusion_train", "add_arguments", "cli",
-                    "train the small text-conditioned diffusion imaginer (shipped weights)"),
-    "paf": ("vista_mani.offline.paf_train", "add_arguments", "cli",
-            "train the Perceptual Alignment Filter (shipped weights)"),
-    "ais": ("vista_mani.offline.ais_calibrate", "add_arguments", "cli",
-            "calibrate the VISTA scheduler's thresholds on train episodes"),
-    "reasoner": ("vista_mani.offline.reasoner_traces", "add_arguments", "cli",
-                 "expert-labelled reasoning traces from train runs; LoRA fine-tune of the hf reasoner"),
-}  # fmt: skip
+@dataclass(frozen=True)
+class LazyCommand:
+    """A ``data`` / ``train`` / ``results`` subcommand, imported only when it is the one used (so the
+    CLI stays fast): ``module`` defines ``add_arguments(parser)`` and ``run(args) -> int``."""
+
+    module: str
+    add_arguments: str
+    run: str
+    help: str
+
+
+DATA_COMMANDS: dict[str, LazyCommand] = {
+    "cooccurrence": LazyCommand(
+        "vista_mani.offline.cooccurrence",
+        "add_arguments",
+        "cli",
+        "object-furniture co-occurrence statistics of the train scenes (commonsense scorer)",
+    ),
+    "localizer": LazyCommand(
+        "vista_mani.offline.localizer_data",
+        "add_data_arguments",
+        "data_cli",
+        "render frames + masks from train/val scenes for the learned localizer",
+    ),
+    "imagine": LazyCommand(
+        "vista_mani.offline.imagination_data",
+        "add_arguments",
+        "cli",
+        "render goal views + captions and the alignment filter's observations + masks",
+    ),
+}
+RESULTS_COMMANDS: dict[str, LazyCommand] = {
+    "baselines": LazyCommand(
+        "vista_mani.eval.pages.baselines",
+        "add_arguments",
+        "cli",
+        "evaluate the baselines on val ObjectNav and the Pasture splits; write docs/baselines.md",
+    ),
+    "vista": LazyCommand(
+        "vista_mani.eval.pages.vista.command",
+        "add_arguments",
+        "cli",
+        "evaluate VISTA, its ablations and the baselines on the three tasks; write docs/results.md",
+    ),
+    "localizer": LazyCommand(
+        "vista_mani.offline.localizer_train",
+        "add_evaluate_arguments",
+        "evaluate_cli",
+        "mask IoU of the learned localizer on the val frames",
+    ),
+    "imagination": LazyCommand(
+        "vista_mani.offline.imagination_measure",
+        "add_arguments",
+        "cli",
+        "measure the imagination model and the alignment filter on val; contact sheet",
+    ),
+}
+TRAIN_COMMANDS: dict[str, LazyCommand] = {
+    "localizer": LazyCommand(
+        "vista_mani.offline.localizer_train",
+        "add_train_arguments",
+        "train_cli",
+        "train the learned text-conditioned localizer and write its shipped weights",
+    ),
+    "imagination": LazyCommand(
+        "vista_mani.offline.diffusion_train",
+        "add_arguments",
+        "cli",
+        "train the small text-conditioned diffusion imaginer (shipped weights)",
+    ),
+    "paf": LazyCommand(
+        "vista_mani.offline.paf_train",
+        "add_arguments",
+        "cli",
+        "train the Perceptual Alignment Filter (shipped weights)",
+    ),
+    "ais": LazyCommand(
+        "vista_mani.offline.ais_calibrate",
+        "add_arguments",
+        "cli",
+        "calibrate the VISTA scheduler's thresholds on train episodes",
+    ),
+    "reasoner": LazyCommand(
+        "vista_mani.offline.reasoner_traces",
+        "add_arguments",
+        "cli",
+        "expert-labelled reasoning traces from train runs; LoRA fine-tune of the hf reasoner",
+    ),
+}
 
 
 def _lazy_group(sub, name: str, help_: str, table: dict, argv: Sequence[str], fmt) -> None:
     g = sub.add_parser(name, help=help_, description=help_, formatter_class=fmt)
     gsub = g.add_subparsers(dest=f"{name}_cmd", metavar="SUBCOMMAND", required=True)
     chosen = argv[1] if len(argv) > 1 and argv[0] == name else None
-    for key, (mod, add, run, hlp) in table.items():
-        sp = gsub.add_parser(key, help=hlp, description=hlp, formatter_class=fmt)
+    for key, command in table.items():
+        sp = gsub.add_parser(key, help=command.help, description=command.help, formatter_class=fmt)
         if key == chosen:
-            m = importlib.import_module(mod)
-            getattr(m, add)(sp)
-            sp.set_defaults(func=getattr(m, run))
+            module = importlib.import_module(command.module)
+            getattr(module, command.add_arguments)(sp)
+            sp.set_defaults(func=getattr(module, command.run))
 
 
 def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
@@ -336,7 +410,9 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     r.add_argument("--title", default="vista-mani results", help="report title")
     r.set_defaults(func=cmd_report)
 
-    a = sub.add_parser("agents", help="policies", description="Inspect the policy registry.", formatter_class=fmt)  # fmt: skip
+    a = sub.add_parser(
+        "agents", help="policies", description="Inspect the policy registry.", formatter_class=fmt
+    )
     asub = a.add_subparsers(dest="agents_cmd", metavar="SUBCOMMAND", required=True)
     al = asub.add_parser(
         "list",
@@ -347,7 +423,12 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     )
     al.set_defaults(func=cmd_agents_list)
 
-    d = sub.add_parser("datasets", help="episode data sets", description="Generate or verify the episode data sets.", formatter_class=fmt)  # fmt: skip
+    d = sub.add_parser(
+        "datasets",
+        help="episode data sets",
+        description="Generate or verify the episode data sets.",
+        formatter_class=fmt,
+    )
     dsub = d.add_subparsers(dest="datasets_cmd", metavar="SUBCOMMAND", required=True)
     dg = dsub.add_parser(
         "generate",
@@ -355,9 +436,25 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         description="Generate RoboTHOR-format episode data sets and their manifest.",
         formatter_class=fmt,
     )
-    dg.add_argument("--task", choices=("objectnav", "langobjectnav", "r2r"), default="objectnav", help="which task's data sets")  # fmt: skip
-    dg.add_argument("--splits", nargs="+", default=None, metavar="SPLIT", help="splits to generate (default: all)")  # fmt: skip
-    dg.add_argument("--root", default=None, metavar="DIR", help="output root (default: the packaged data directory)")  # fmt: skip
+    dg.add_argument(
+        "--task",
+        choices=("objectnav", "langobjectnav", "r2r"),
+        default="objectnav",
+        help="which task's data sets",
+    )
+    dg.add_argument(
+        "--splits",
+        nargs="+",
+        default=None,
+        metavar="SPLIT",
+        help="splits to generate (default: all)",
+    )
+    dg.add_argument(
+        "--root",
+        default=None,
+        metavar="DIR",
+        help="output root (default: the packaged data directory)",
+    )
     dg.add_argument("--workers", type=_positive_int, default=1, help="worker processes")
     dg.set_defaults(func=cmd_datasets_generate)
     dv = dsub.add_parser(
@@ -367,8 +464,15 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         "manifest.",
         formatter_class=fmt,
     )
-    dv.add_argument("--task", choices=("objectnav", "langobjectnav", "r2r"), default="objectnav", help="which task's data sets")  # fmt: skip
-    dv.add_argument("--splits", nargs="+", default=None, metavar="SPLIT", help="splits to verify (default: all)")  # fmt: skip
+    dv.add_argument(
+        "--task",
+        choices=("objectnav", "langobjectnav", "r2r"),
+        default="objectnav",
+        help="which task's data sets",
+    )
+    dv.add_argument(
+        "--splits", nargs="+", default=None, metavar="SPLIT", help="splits to verify (default: all)"
+    )
     dv.add_argument("--root", default=None, metavar="DIR", help="data set root")
     dv.set_defaults(func=cmd_datasets_verify)
     ds = dsub.add_parser(
@@ -378,11 +482,28 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         "instruction lengths, vocabulary) and write OUT/STATS.md, histograms and example maps (PNG).",
         formatter_class=fmt,
     )
-    ds.add_argument("--task", choices=("objectnav", "langobjectnav", "r2r", "all"), default="all", help="which task's data sets")  # fmt: skip
+    ds.add_argument(
+        "--task",
+        choices=("objectnav", "langobjectnav", "r2r", "all"),
+        default="all",
+        help="which task's data sets",
+    )
     ds.add_argument("--out", default="docs/datasets", metavar="DIR", help="output directory")
-    ds.add_argument("--splits", nargs="+", default=None, metavar="SPLIT", help="splits to describe (default: all)")  # fmt: skip
+    ds.add_argument(
+        "--splits",
+        nargs="+",
+        default=None,
+        metavar="SPLIT",
+        help="splits to describe (default: all)",
+    )
     ds.add_argument("--root", default=None, metavar="DIR", help="data set root")
-    ds.add_argument("--examples", type=_nonneg_int, default=10, metavar="N", help="R2R example maps (first N of val_unseen)")  # fmt: skip
+    ds.add_argument(
+        "--examples",
+        type=_nonneg_int,
+        default=10,
+        metavar="N",
+        help="R2R example maps (first N of val_unseen)",
+    )
     ds.set_defaults(func=cmd_datasets_stats)
     _lazy_group(sub, "data", "build training data and statistics", DATA_COMMANDS, argv, fmt)
     _lazy_group(sub, "train", "train the embedded models", TRAIN_COMMANDS, argv, fmt)

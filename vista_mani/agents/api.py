@@ -18,7 +18,7 @@ A policy is any object with
   environment, records it in ``invalid_actions`` and carries on. An exception ends the episode with
   ``termination: "error"``; the evaluation goes on with the next episode.
 - optionally ``act_batch(observations: list[dict]) -> list[int | str]``, for policies that batch model
-  inference. The runner in :mod:`vista_mani.eval.run.runner` runs one episode per worker and calls ``act``.
+  inference. The runner in :mod:`vista_mani.eval.run` runs one episode per worker and calls ``act``.
 
 The observation (numpy, unbatched) holds ``rgb`` uint8 (H, W, 3), ``depth`` float32 (H, W) metres
 (0 = nothing in range), ``intrinsics`` (3, 3), ``camera_pose`` (4, 4) camera -> body frame, ``horizon``
@@ -64,21 +64,16 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from vista_mani.envs.actions import ACTIONS
+
 Action = int | str
 
 #: Observation keys only a policy with ``privileged = True`` may see.
 PRIVILEGED_KEYS: tuple[str, ...] = ("segmentation", "target_mask", "agent_pose", "oracle_action")
 
-#: The RoboTHOR action names in index order (mirrors ``vista_mani.envs.actions.ACTIONS``; agents do
-#: not need the simulator installed to know them).
-ACTION_NAMES: tuple[str, ...] = (
-    "MoveAhead",
-    "RotateLeft",
-    "RotateRight",
-    "LookUp",
-    "LookDown",
-    "Stop",
-)
+#: The RoboTHOR action names in index order: the environment's own table
+#: (:data:`vista_mani.envs.actions.ACTIONS`, the one definition), under the plug-in API's name.
+ACTION_NAMES: tuple[str, ...] = ACTIONS
 
 
 @dataclass(frozen=True)

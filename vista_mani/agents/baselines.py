@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from vista_mani.agents.api import ACTION_NAMES, BasePolicy, TaskSpec
-
-MOVE_AHEAD, ROTATE_LEFT, ROTATE_RIGHT, LOOK_UP, LOOK_DOWN, STOP = range(6)
+from vista_mani.agents.api import BasePolicy, TaskSpec
+from vista_mani.envs.actions import ACTIONS, MOVE_AHEAD, ROTATE_LEFT, ROTATE_RIGHT, STOP
 
 
 class RandomPolicy(BasePolicy):
@@ -25,7 +24,7 @@ class RandomPolicy(BasePolicy):
         self.include_stop = bool(include_stop)
 
     def act(self, observation: dict) -> int:
-        n = len(ACTION_NAMES) if self.include_stop else len(ACTION_NAMES) - 1
+        n = len(ACTIONS) if self.include_stop else STOP  # Stop is the last action
         return int(self.rng.integers(0, n))
 
 

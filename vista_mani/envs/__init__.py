@@ -1,8 +1,8 @@
 """Navigation environments. Importing this package registers them with ManiSkill (and gymnasium):
 
-* ``VistaObjectNav-v1`` - RoboTHOR-style object-goal navigation (:mod:`.object_nav`).
-* ``VistaLangObjectNav-v1`` - Pasture-style described-object navigation (:mod:`.lang_nav`).
-* ``VistaR2R-v1`` - Room-to-Room-style route-instruction navigation (:mod:`.r2r_nav`).
+* ``VistaObjectNav-v1`` - RoboTHOR-style object-goal navigation (:mod:`.tasks.object_nav`).
+* ``VistaLangObjectNav-v1`` - Pasture-style described-object navigation (:mod:`.tasks.lang_nav`).
+* ``VistaR2R-v1`` - Room-to-Room-style route-instruction navigation (:mod:`.tasks.r2r_nav`).
 """
 
 from vista_mani.envs import camera_agent as _camera_agent  # noqa: F401  (registers the agent)

@@ -1,4 +1,5 @@
-"""The RoboTHOR discrete action set and the pure-numpy motion model behind it.
+"""The RoboTHOR discrete action set (the one definition of the action indices and names) and the
+pure-python motion model behind it.
 
 Kept free of simulator imports so policies (which may only see public types) and the geometry code can
 both use it.
@@ -9,8 +10,24 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+__all__ = [
+    "ACTIONS",
+    "HORIZON_LIMITS_DEG",
+    "LOOK_DOWN",
+    "LOOK_UP",
+    "MOVE_AHEAD",
+    "ROTATE_LEFT",
+    "ROTATE_RIGHT",
+    "STOP",
+    "AgentPose",
+    "InvalidActionError",
+    "action_index",
+    "next_pose",
+]
+
 ACTIONS: tuple[str, ...] = ("MoveAhead", "RotateLeft", "RotateRight", "LookUp", "LookDown", "Stop")
-MOVE_AHEAD, ROTATE_LEFT, ROTATE_RIGHT, LOOK_UP, LOOK_DOWN, STOP = range(6)
+"""The action names in index order: action ``i`` is ``ACTIONS[i]``."""
+MOVE_AHEAD, ROTATE_LEFT, ROTATE_RIGHT, LOOK_UP, LOOK_DOWN, STOP = range(len(ACTIONS))
 HORIZON_LIMITS_DEG: tuple[float, float] = (-30.0, 60.0)
 """LookUp/LookDown clamp the horizon (positive = down) to this range, as AI2-THOR does."""
 

@@ -16,6 +16,8 @@ from mani_skill.agents.base_agent import BaseAgent
 from mani_skill.agents.controllers import PDJointPosControllerConfig
 from mani_skill.agents.registration import register_agent
 
+from vista_mani.envs.presets import CAMERA_HEIGHT
+
 JOINTS = ("x_joint", "y_joint", "yaw_joint", "tilt_joint")
 CAMERA_LINK = "camera_link"
 _URDF_TEMPLATE = """<?xml version="1.0"?>
@@ -56,10 +58,11 @@ def write_urdf(camera_height: float) -> str:
 
 @register_agent()
 class VistaCameraAgent(BaseAgent):
-    """Camera on a pan/tilt mast at 0.88 m (RoboTHOR's LoCoBot camera height)."""
+    """Camera on a pan/tilt mast at :data:`~vista_mani.envs.presets.CAMERA_HEIGHT` (0.88 m, RoboTHOR's
+    LoCoBot camera height)."""
 
     uid = "vista_camera_agent"
-    urdf_path = write_urdf(0.88)
+    urdf_path = write_urdf(CAMERA_HEIGHT)
     fix_root_link = True
     disable_self_collisions = True
 

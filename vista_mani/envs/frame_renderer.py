@@ -28,14 +28,12 @@ class FrameRenderer:
     def load(self, episode: dict):
         """Reset into ``episode``'s scene; returns the env's per-episode state (scene, geometry)."""
         self.env.reset(options={"episode": episode})
-        return self.u._states[0]
+        return self.u.episode_states[0]
 
     def render_frame(self, pose) -> dict[str, np.ndarray]:
         """``rgb`` (H, W, 3) uint8, ``depth`` (H, W) float32 metres, ``seg`` (H, W) instance index + 1."""
-        st = self.u._states[0]
-        st.pose = pose
-        self.u._teleport()
-        f = self.u._render_frame()
+        self.u.teleport([pose])
+        f = self.u.render_frame()
         return {
             "rgb": f["rgb"][0].cpu().numpy(),
             "depth": f["depth"][0].cpu().numpy().astype(np.float32),

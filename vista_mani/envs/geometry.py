@@ -30,6 +30,8 @@ import skfmm
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from vista_mani.envs.episodes.schema import OBJECTNAV_SUCCESS_DISTANCE
+from vista_mani.envs.presets import AGENT_RADIUS, CAMERA_HEIGHT
 from vista_mani.envs.scenes.assets import meshes
 from vista_mani.envs.scenes.spec import Instance, SceneSpec
 
@@ -99,7 +101,12 @@ def sample_surface(
 class SceneGeometry:
     """Geometric queries on one scene. Build once per scene; all queries are pure and deterministic."""
 
-    def __init__(self, scene: SceneSpec, agent_radius: float = 0.18, camera_height: float = 0.88):
+    def __init__(
+        self,
+        scene: SceneSpec,
+        agent_radius: float = AGENT_RADIUS,
+        camera_height: float = CAMERA_HEIGHT,
+    ):
         self.scene = scene
         self.agent_radius = float(agent_radius)
         self.camera_height = float(camera_height)
@@ -274,7 +281,10 @@ class SceneGeometry:
 
     # ---------------------------------------------------------- goal regions
     def goal_region(
-        self, instance_index: int, success_distance: float = 1.0, margin: float = 0.0
+        self,
+        instance_index: int,
+        success_distance: float = OBJECTNAV_SUCCESS_DISTANCE,
+        margin: float = 0.0,
     ) -> np.ndarray:
         """Navigable cells within ``success_distance - margin`` (strict) that see the target."""
         near = self.navigable & (
@@ -404,13 +414,28 @@ def resample_polyline(pts: np.ndarray, spacing: float) -> np.ndarray:
     return np.stack([x, y], axis=1)
 
 
+def disc_mask(geom: SceneGeometry, x: float, y: float, radius: float) -> np.ndarray:
+    """Navigable grid cells whose centres lie within ``radius`` of (x, y); the cell of (x, y) itself
+    when none does and it is navigable."""
+    h, w = geom.frame.shape
+    rows, cols = np.mgrid[0:h, 0:w]
+    xy = geom.frame.to_world(np.stack([rows, cols], axis=-1))
+    d = np.hypot(xy[..., 0] - x, xy[..., 1] - y)
+    mask = (d <= radius) & geom.navigable
+    if not mask.any():
+        r, c = geom.cell_of(x, y)
+        if geom.frame.inside(np.array([r, c])) and geom.navigable[r, c]:
+            mask[r, c] = True
+    return mask
+
+
 def target_index(scene: SceneSpec, inst: Instance | str) -> int:
     return scene.instance_index(inst if isinstance(inst, str) else inst.id)
 
 
 @lru_cache(maxsize=8)
 def scene_geometry(
-    scene_json: str, agent_radius: float = 0.18, camera_height: float = 0.88
+    scene_json: str, agent_radius: float = AGENT_RADIUS, camera_height: float = CAMERA_HEIGHT
 ) -> SceneGeometry:
     """Cached :class:`SceneGeometry` keyed by the scene's JSON (so an edited scene never hits the cache)."""
     return SceneGeometry(SceneSpec.from_json(scene_json), agent_radius, camera_height)

@@ -5,6 +5,14 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, replace
 
+from vista_mani.envs.actions import AgentPose, next_pose
+from vista_mani.envs.episodes.schema import OBJECTNAV_SUCCESS_DISTANCE
+
+CAMERA_HEIGHT = 0.88
+"""The camera's height above the floor (m): RoboTHOR's LoCoBot camera."""
+AGENT_RADIUS = 0.18
+"""The agent's radius (m) for collisions and navigability."""
+
 
 @dataclass(frozen=True)
 class Preset:
@@ -19,15 +27,26 @@ class Preset:
     step_size: float = 0.25
     rotate_deg: float = 30.0
     look_deg: float = 30.0
-    camera_height: float = 0.88
-    agent_radius: float = 0.18
-    success_distance: float = 1.0
+    camera_height: float = CAMERA_HEIGHT
+    agent_radius: float = AGENT_RADIUS
+    success_distance: float = OBJECTNAV_SUCCESS_DISTANCE
     description: str = ""
 
     @property
     def hfov_deg(self) -> float:
         v = math.radians(self.vfov_deg)
         return math.degrees(2 * math.atan(math.tan(v / 2) * self.width / self.height))
+
+    def next_pose(self, pose: AgentPose, action: int) -> AgentPose:
+        """The pose ``action`` tries to reach with this preset's step and turn sizes (collision
+        checking is the caller's job, see :func:`vista_mani.envs.actions.next_pose`)."""
+        return next_pose(
+            pose,
+            action,
+            step_size=self.step_size,
+            rotate_deg=self.rotate_deg,
+            look_deg=self.look_deg,
+        )
 
     def with_resolution(self, width: int | None, height: int | None) -> Preset:
         """Same protocol at another resolution: keeps the aspect ratio's horizontal FOV semantics."""

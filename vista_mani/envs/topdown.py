@@ -8,6 +8,7 @@ from functools import lru_cache
 import numpy as np
 
 from vista_mani.envs.geometry import scene_geometry
+from vista_mani.envs.presets import AGENT_RADIUS, CAMERA_HEIGHT
 from vista_mani.envs.scenes.catalog import get_scene
 
 _ROOM_TINT = {
@@ -39,7 +40,10 @@ class TopDown:
 
 @lru_cache(maxsize=16)
 def topdown_map(
-    scene_id: str, scale: int = 2, agent_radius: float = 0.18, camera_height: float = 0.88
+    scene_id: str,
+    scale: int = 2,
+    agent_radius: float = AGENT_RADIUS,
+    camera_height: float = CAMERA_HEIGHT,
 ) -> TopDown:
     """Rooms tinted by type, obstacles dark grey, non-navigable free space light grey."""
     scene = get_scene(scene_id)

@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 
+from vista_mani.envs.episodes.schema import R2R_NDTW_THRESHOLD
+
 
 def points_array(name: str, pts) -> np.ndarray:
     """``pts`` as a finite, non-empty (N, D) float64 array; ``ValueError`` naming ``name`` otherwise."""
@@ -56,7 +58,7 @@ def drop_consecutive_duplicates(points, tol: float = 1e-6) -> np.ndarray:
     return a[keep]
 
 
-def ndtw(P, R, threshold: float = 3.0) -> float:
+def ndtw(P, R, threshold: float = R2R_NDTW_THRESHOLD) -> float:
     """Normalised DTW: nDTW = exp(-DTW(P', R) / (|R| * threshold)), P' = P without consecutive
     duplicate points. In (0, 1]; 1 iff P' follows R exactly point by point."""
     if not float(threshold) > 0:

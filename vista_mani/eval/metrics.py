@@ -12,9 +12,10 @@ Each function is one named measure, in the style of habitat-lab's Success / SPL 
 - ``failure_mode``       success / exploration / planning / vision / error (SPEC section 3)
 - ``episode_metrics``    all of the above for one ObjectNav episode, as a dict
 
-Thresholds are strict (``<``). Nothing here returns NaN: invalid inputs raise ``ValueError`` that
-names the offending argument. Unreachable episodes (l = inf) must be rejected upstream; ``spl`` and
-``soft_spl`` raise on them rather than return a silent 0.
+Thresholds are strict (``<``); their defaults are the task constants of
+:mod:`vista_mani.envs.episodes.schema`. Nothing here returns NaN: invalid inputs raise
+``ValueError`` that names the offending argument. Unreachable episodes (l = inf) must be rejected
+upstream; ``spl`` and ``soft_spl`` raise on them rather than return a silent 0.
 """
 
 from __future__ import annotations
@@ -24,6 +25,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from vista_mani.envs.episodes.schema import (
+    OBJECTNAV_SUCCESS_DISTANCE,
+    R2R_NDTW_THRESHOLD,
+    R2R_SUCCESS_DISTANCE,
+)
 from vista_mani.envs.trajectory import drop_consecutive_duplicates, dtw, ndtw, points_array
 
 _points = points_array
@@ -71,7 +77,10 @@ def _shortest_path_length(value: float) -> float:
 
 
 def objectnav_success(
-    stopped: bool, horizontal_distance: float, target_visible: bool, threshold: float = 1.0
+    stopped: bool,
+    horizontal_distance: float,
+    target_visible: bool,
+    threshold: float = OBJECTNAV_SUCCESS_DISTANCE,
 ) -> bool:
     """RoboTHOR ObjectNav success: S = stopped AND target_visible AND horizontal_distance < threshold.
 
@@ -82,7 +91,9 @@ def objectnav_success(
     return bool(stopped) and bool(target_visible) and d < float(threshold)
 
 
-def r2r_success(stopped: bool, geodesic_distance: float, threshold: float = 3.0) -> bool:
+def r2r_success(
+    stopped: bool, geodesic_distance: float, threshold: float = R2R_SUCCESS_DISTANCE
+) -> bool:
     """R2R-style success: S = stopped AND geodesic_distance < threshold (strict, 3.0 m)."""
     d = _distance("geodesic_distance", geodesic_distance)
     return bool(stopped) and d < float(threshold)
@@ -157,7 +168,7 @@ def soft_spl(final_distance: float, shortest_path_length: float, path_length: fl
 # --------------------------------------------------------------------------- path fidelity
 
 
-def sdtw(success: bool, P, R, threshold: float = 3.0) -> float:
+def sdtw(success: bool, P, R, threshold: float = R2R_NDTW_THRESHOLD) -> float:
     """Success weighted by nDTW: SDTW = S * nDTW(P, R)."""
     return ndtw(P, R, threshold) if bool(success) else 0.0
 
@@ -201,10 +212,10 @@ def episode_metrics(
     horizontal_distances: Sequence[float],
     target_ever_seen: bool,
     termination: str,
-    success_distance: float = 1.0,
+    success_distance: float = OBJECTNAV_SUCCESS_DISTANCE,
     steps: int | None = None,
     reference_path=None,
-    ndtw_threshold: float = 3.0,
+    ndtw_threshold: float = R2R_NDTW_THRESHOLD,
 ) -> dict:
     """All per-episode ObjectNav metrics.
 

@@ -145,10 +145,10 @@ def compose_frame(
         bar = np.zeros((row * len(texts), frame.shape[1], 3), np.uint8)
         scale = row / 30.0
         for i, t in enumerate(texts):
-            cv2.putText(
-                bar, t[:160], (4, int(row * (i + 0.75))), cv2.FONT_HERSHEY_SIMPLEX, scale,
-                (255, 255, 255), 1, cv2.LINE_AA,
-            )  # fmt: skip
+            origin = (4, int(row * (i + 0.75)))
+            white = (255, 255, 255)
+            font = cv2.FONT_HERSHEY_SIMPLEX
+            cv2.putText(bar, t[:160], origin, font, scale, white, 1, cv2.LINE_AA)
         frame = np.concatenate([frame, bar], axis=0)
     return _pad_to_block(frame)
 
@@ -197,10 +197,16 @@ class EpisodeVideo:
         if self._writer is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = imageio.get_writer(
-                self._tmp, format="FFMPEG", mode="I", fps=self.fps, codec="libx264",
-                quality=7, pixelformat="yuv420p", macro_block_size=_BLOCK,
+                self._tmp,
+                format="FFMPEG",
+                mode="I",
+                fps=self.fps,
+                codec="libx264",
+                quality=7,
+                pixelformat="yuv420p",
+                macro_block_size=_BLOCK,
                 ffmpeg_log_level="error",
-            )  # fmt: skip
+            )
         self._writer.append_data(frame)
         self.frames += 1
 

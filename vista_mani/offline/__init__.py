@@ -1,2 +1,34 @@
-"""Offline pipelines: data for models, training, calibration and measurements that write files under
-``vista_mani/data/models/`` or docs pages. Runtime code (envs, agents, eval) never imports this package."""
+"""Offline pipelines: every data generator, trainer, calibration and measurement that makes a file
+under ``vista_mani/data/models/`` or a docs page. Runtime code (envs, agents, eval) never imports
+this package; the CLI (``vista_mani/cli.py``: ``DATA_COMMANDS``, ``TRAIN_COMMANDS``,
+``RESULTS_COMMANDS``) and the tests do.
+
+In the order the files flow (``data/models`` is ``vista_mani/data/models``)::
+
+    1. data for models (rendered sets under runs/; the agent reads cooccurrence.json itself)
+    vista-mani data cooccurrence  cooccurrence.py        -> data/models/cooccurrence.json
+    vista-mani data localizer     localizer_data.py      -> runs/localizer_data/{train,val}.npz
+    vista-mani data imagine       imagination_data.py    -> runs/imagination_data/{train,val}.npz
+
+    2. training and calibration -> data/models/* (weights + a .json model card each)
+    vista-mani train localizer    localizer_train.py     -> localizer_learned.{pt,json}
+    vista-mani train imagination  diffusion_train.py     -> imagination_diffusion.{pt,json},
+                                                            imagination_retrieval.npz,
+                                                            caption_priors.json
+    vista-mani train paf          paf_train.py           -> paf.{pt,json}
+    vista-mani train ais          ais_calibrate.py       -> ais_thresholds.json (vista runs on
+                                                            train episodes: runs/ais_calibration)
+    vista-mani train reasoner     reasoner_traces.py     -> reasoner_hf.json,
+                                  + reasoner_lora.py        reasoner_hf/{base,lora} (labels the
+                                                            ais runs' decisions, fine-tunes hf)
+
+    3. measurements and pages
+    vista-mani results localizer    localizer_train.py   -> val mask IoU (printed)
+    vista-mani results imagination  imagination_measure.py
+                                    -> data/models/imagination_measurements.json,
+                                       docs/imagination_contact_sheet.png, docs/models.md
+
+Shared by the pipelines: :mod:`.train_loop` (schedule, early stopping, bit-exact checkpoints of the
+three trainers) and :mod:`.files` (the file hashes in manifests and cards). The other results pages
+(``results baselines``, ``results vista``) evaluate policies and live in ``vista_mani.eval.pages``.
+"""

@@ -6,8 +6,9 @@ The command runs ``vista`` with ``ais=false`` (always dynamic, so both quantitie
 every step) on the first N episodes of a train split, and sets ``tau_u`` and ``tau_s`` to the
 requested quantiles of the per-step values (defaults: the median of each, so roughly a quarter of
 the steps qualify for static mode when both are independent). The thresholds go to
-``data/models/ais_thresholds.json`` with the run's provenance; the agent reads them as its defaults.
-Never run on val.
+``data/models/ais_thresholds.json`` with the run's provenance; the agent reads them as its defaults
+(:mod:`vista_mani.agents.vista.ais`). The run itself stays in ``--runs`` (``runs/ais_calibration``),
+which ``vista-mani train reasoner`` labels. Never run on val.
 """
 
 from __future__ import annotations
@@ -34,16 +35,24 @@ def calibrate(
     workers: int,
     out: str | Path,
 ) -> dict:
-    from vista_mani.eval.run.runner import EvalConfig, evaluate
+    from vista_mani.eval.run import EvalConfig, evaluate
 
     if not split.startswith("train"):
         raise SystemExit(f"--split {split!r}: calibration uses train splits only")
     run_dir = Path(runs)
     evaluate(
-        EvalConfig(out=run_dir, env_id=env_id, split=split, agent="vista",
-                   agent_options={"ais": "false"}, episodes=episodes, workers=workers,
-                   resume=True, progress=True)
-    )  # fmt: skip
+        EvalConfig(
+            out=run_dir,
+            env_id=env_id,
+            split=split,
+            agent="vista",
+            agent_options={"ais": "false"},
+            episodes=episodes,
+            workers=workers,
+            resume=True,
+            progress=True,
+        )
+    )
     u, s = [], []
     for f in sorted((run_dir / "traces").glob("*.jsonl")):
         for line in f.read_text().splitlines():

@@ -32,7 +32,7 @@ def default_path() -> Path:
 
 def build(scene_ids: list[str] | None = None, progress: bool = True) -> dict:
     """The statistics over ``scene_ids`` (default: all train scenes)."""
-    from vista_mani.envs.episodes.language import descriptions as D
+    from vista_mani.envs.episodes.language import descriptions
     from vista_mani.envs.scenes import splits
     from vista_mani.envs.scenes.assets.uncommon import UNCOMMON_CATEGORIES
     from vista_mani.envs.scenes.catalog import get_scene
@@ -50,7 +50,7 @@ def build(scene_ids: list[str] | None = None, progress: bool = True) -> dict:
         it = tqdm(ids, desc="co-occurrence", file=sys.stderr)
     for sid in it:
         for scene in (get_scene(sid), get_scene(variant_id(sid, "uncommon"))):
-            shapes = D._shapes(scene)
+            shapes = descriptions.scene_shapes(scene)
             furn = [sh for sh in shapes.values() if sh.inst.kind == "furniture"]
             for sh in shapes.values():
                 inst = sh.inst
@@ -62,7 +62,7 @@ def build(scene_ids: list[str] | None = None, progress: bool = True) -> dict:
                 for f in FURNITURE_TYPES:
                     if any(
                         o.inst.category == f
-                        and D._rect_gap(o.rect, sh.rect.cx, sh.rect.cy) < RADIUS_M
+                        and descriptions.rect_gap(o.rect, sh.rect.cx, sh.rect.cy) < RADIUS_M
                         for o in furn
                     ):
                         near[inst.category][f] += 1
@@ -70,8 +70,8 @@ def build(scene_ids: list[str] | None = None, progress: bool = True) -> dict:
     p_any = {f: (sum(near[c][f] for c in cats) + 1) / (total + 2) for f in FURNITURE_TYPES}
     p_near = {c: {f: (near[c][f] + 1) / (count[c] + 2) for f in FURNITURE_TYPES} for c in cats}
     lift = {c: {f: round(p_near[c][f] / p_any[f], 4) for f in FURNITURE_TYPES} for c in cats}
-    nouns = {n: c for c, ns in D.CATEGORY_NOUNS.items() for n in ns}
-    nouns.update({n: c for c, n in D.uncommon_nouns().items()})
+    nouns = {n: c for c, ns in descriptions.CATEGORY_NOUNS.items() for n in ns}
+    nouns.update({n: c for c, n in descriptions.uncommon_nouns().items()})
     out = {
         "schema_version": SCHEMA_VERSION,
         "radius_m": RADIUS_M,
@@ -81,7 +81,7 @@ def build(scene_ids: list[str] | None = None, progress: bool = True) -> dict:
         "p_near_any": {f: round(v, 4) for f, v in p_any.items()},
         "lift": lift,
         "category_nouns": dict(sorted(nouns.items())),
-        "furniture_nouns": {f: list(ns) for f, ns in D.FURNITURE_NOUNS.items()},
+        "furniture_nouns": {f: list(ns) for f, ns in descriptions.FURNITURE_NOUNS.items()},
     }
     body = json.dumps(out, sort_keys=True).encode()
     out["sha256"] = hashlib.sha256(body).hexdigest()

@@ -1,11 +1,16 @@
 """``vista-mani train imagination``: train the ``diffusion`` imaginer on the imagination data.
 
-DDPM objective (x0 prediction by default, ``--prediction-type``) on the train goal views (resized to the model's side, random
-horizontal flips: the captions name no sides), 10 % caption dropout for classifier-free guidance,
-Adam with warm-up and a cosine schedule, a fixed seed. Every 10th train apartment is held out; its
-denoising loss at fixed (timestep, noise) pairs drives early stopping and the choice of the shipped
-step. Checkpoints every evaluation (``--resume`` continues bit-exactly), a wall-clock limit, and
-``--stop-at`` to replay a time-limited run. Writes the fp16 weights and a model card (``.json``).
+Reads ``vista-mani data imagine``'s ``train.npz``; writes the shipped ``data/models/
+imagination_diffusion.pt`` (fp16) and its card ``imagination_diffusion.json``, and beside them the
+``retrieval`` backend's ``imagination_retrieval.npz`` and the captioner's ``caption_priors.json``;
+checkpoints and the caption-embedding cache go to ``--work`` (``runs/imagination_train``).
+
+DDPM objective (x0 prediction by default, ``--prediction-type``) on the train goal views (resized to
+the model's side, random horizontal flips: the captions name no sides), 10 % caption dropout for
+classifier-free guidance, Adam with warm-up and a cosine schedule, a fixed seed. Every 10th train
+apartment is held out; its denoising loss at fixed (timestep, noise) pairs drives early stopping and
+the choice of the shipped step. Checkpoints every evaluation (``--resume`` continues bit-exactly), a
+wall-clock limit, and ``--stop-at`` to replay a time-limited run.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from vista_mani.agents.vista.imagination import diffusion as D
+from vista_mani.offline.train_loop import TrainLoop, start_run
 
 DATA = "runs/imagination_data"
 
@@ -107,7 +113,6 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     import torch
 
     from vista_mani.offline.imagination_data import load
-    from vista_mani.offline.train_loop import start_run
 
     rng, work = start_run(cfg)
     data = load(Path(cfg.data) / "train.npz")
@@ -125,11 +130,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     unet = D.build_unet(mcfg)
     sched = D.train_scheduler(mcfg)
     opt = torch.optim.Adam(unet.parameters(), lr=cfg.lr)
-    from vista_mani.offline.train_loop import TrainLoop
-
-    loop = TrainLoop(cfg, work, unet, opt, rng, higher_is_better=False, resume=resume,
-                     desc="train imagination", progress=progress)  # fmt: skip
-    T = sched.config.num_train_timesteps
+    loop = TrainLoop(cfg, work, unet, opt, rng, higher_is_better=False)
+    loop.start("train imagination", resume=resume, progress=progress)
+    num_timesteps = sched.config.num_train_timesteps
     while loop.running:
         idx = tr[rng.integers(0, len(tr), cfg.batch)]
         x0 = x_all[idx].clone()
@@ -141,7 +144,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
         c[drop] = 0.0
         m[drop] = 0.0
         m[drop, 0] = 1.0  # the null context: one zero token (as in sampling)
-        t = torch.from_numpy(rng.integers(0, T, cfg.batch))
+        t = torch.from_numpy(rng.integers(0, num_timesteps, cfg.batch))
         noise = torch.from_numpy(rng.standard_normal(x0.shape).astype(np.float32))
         xt = sched.add_noise(x0, noise, t)
         loop.set_lr()

@@ -1,6 +1,10 @@
 """``vista-mani data imagine``: goal views with ground-truth captions, and the Perceptual Alignment
 Filter's observations with exact goal masks, rendered by the real environment.
 
+Writes ``<out>/{train,val}.npz`` and ``<out>/manifest.json`` (default ``runs/imagination_data``),
+read by ``train imagination`` (:mod:`.diffusion_train`), ``train paf`` (:mod:`.paf_train`) and
+``results imagination`` (:mod:`.imagination_measure`).
+
 Why rendered here: no Stable Diffusion fine-tuning set or Grounded-SAM labels exist offline, but the
 simulator knows every room, object, colour and pixel. So the captions come from the scene's ground
 truth and A_GT is the goal's exact instance mask (this replaces the seed's Grounded-SAM pseudo-labels).
@@ -29,7 +33,6 @@ a seed (each scene has its own RNG stream).
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import math
 import sys
@@ -40,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vista_mani.offline.localizer_data import sha256
+from vista_mani.offline.files import sha256, splits_hash
 
 DEFAULT_OUT = "runs/imagination_data"
 SPLITS = ("train", "val")
@@ -145,14 +148,14 @@ def _scene_goals(job: tuple[str, int, str], cfg: ImagineDataConfig, ren, episode
     geom, scene = state.geom, state.scene
     pts = geom.lattice_points()
     cam, rot, look = preset.camera_height, preset.rotate_deg, preset.look_deg
-    S = cfg.image_size
+    size = cfg.image_size
     goals, obs = [], []
 
     def views_of(i: int, lo: float, hi: float, n: int, tries: int = 8):
-        s = geom.target_samples(i)
-        c = 0.5 * (s.min(axis=0) + s.max(axis=0))
-        d = np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])
-        cand = np.flatnonzero((d > lo) & (d < hi))
+        samples = geom.target_samples(i)
+        c = 0.5 * (samples.min(axis=0) + samples.max(axis=0))
+        dist = np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])
+        cand = np.flatnonzero((dist > lo) & (dist < hi))
         out = []
         for j in rng.permutation(cand)[: tries * n]:
             x, y = pts[j]
@@ -178,7 +181,7 @@ def _scene_goals(job: tuple[str, int, str], cfg: ImagineDataConfig, ren, episode
                 continue
             goals.append(
                 {
-                    "rgb": _resize(f["rgb"], S, "area"),
+                    "rgb": _resize(f["rgb"], size, "area"),
                     "caption": object_caption(scene, i, f["seg"]),
                     "kind": "object",
                     "label": inst.category,
@@ -201,12 +204,12 @@ def _scene_goals(job: tuple[str, int, str], cfg: ImagineDataConfig, ren, episode
             m = f["seg"] == i + 1
             if int(m.sum()) < OBS_MIN_PIXELS:
                 m[:] = False
-            depth_mm = np.clip(_resize(f["depth"], S, "nearest") * 1000.0, 0, 65535)
+            depth_mm = np.clip(_resize(f["depth"], size, "nearest") * 1000.0, 0, 65535)
             obs.append(
                 {
-                    "rgb": _resize(f["rgb"], S, "area"),
+                    "rgb": _resize(f["rgb"], size, "area"),
                     "depth": depth_mm.astype(np.uint16),
-                    "mask": _mask_small(m, S),
+                    "mask": _mask_small(m, size),
                     "goal": gi,
                     "pose": pose.as_list(),
                 }
@@ -231,7 +234,7 @@ def _scene_goals(job: tuple[str, int, str], cfg: ImagineDataConfig, ren, episode
             furn = _furniture_by_pixels(f["seg"], scene)[:2]
             goals.append(
                 {
-                    "rgb": _resize(f["rgb"], S, "area"),
+                    "rgb": _resize(f["rgb"], size, "area"),
                     "caption": caption_for(
                         room.type, [object_phrase(scene.instances[j]) for j in furn]
                     ),
@@ -383,9 +386,7 @@ def generate(cfg: ImagineDataConfig, splits=SPLITS, progress: bool = True) -> di
             "seconds": round(time.time() - t0, 1),
             "scene_ids": sorted(set(data["goal_scene"].tolist())),
         }
-        manifest["hash"] = hashlib.sha256(
-            "".join(manifest["splits"][s]["sha256"] for s in sorted(manifest["splits"])).encode()
-        ).hexdigest()[:16]
+        manifest["hash"] = splits_hash(manifest["splits"])
         mpath.write_text(json.dumps(manifest, indent=1))
     return json.loads(mpath.read_text())
 

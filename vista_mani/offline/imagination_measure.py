@@ -1,6 +1,10 @@
 """``vista-mani results imagination``: measure the imaginer and the filter on VAL goals, draw the
 contact sheet and write ``docs/models.md``.
 
+Writes ``data/models/imagination_measurements.json``, ``docs/imagination_contact_sheet.png`` and
+``docs/models.md`` (the page itself is :mod:`vista_mani.eval.pages.models`; ``--report-only``
+rewrites it from the stored measurements); the imagined val inputs are cached in ``--work``.
+
 Measurements (val apartments only; none of their frames was used for training or tuning):
 
 * **Classification accuracy score**: a small CNN trained on REAL train goal views (at the imaginer's
@@ -67,8 +71,12 @@ def train_classifier(train, size: int, seed: int = 0, epochs: int = 25):
     cats = sorted(set(train["goal_label"][train["goal_kind"] == "object"].tolist()))
     rooms = sorted(set(train["goal_room"].tolist()))
     x = P.to_input(train["goal_rgb"], size)
-    yc = np.array([cats.index(lbl) if k == "object" else -100 for lbl, k in
-                   zip(train["goal_label"], train["goal_kind"], strict=True)])  # fmt: skip
+    yc = np.array(
+        [
+            cats.index(lbl) if k == "object" else -100
+            for lbl, k in zip(train["goal_label"], train["goal_kind"], strict=True)
+        ]
+    )
     yr = np.array([rooms.index(r) for r in train["goal_room"]])
     net = _classifier(len(cats), len(rooms))
     opt = torch.optim.Adam(net.parameters(), 2e-3)

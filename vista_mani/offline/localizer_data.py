@@ -1,5 +1,8 @@
 """Frames and (query text, mask) pairs for the ``learned`` localizer, rendered by the real environment.
 
+``vista-mani data localizer`` writes ``<out>/{train,val}.npz`` and ``<out>/manifest.json`` (default
+``runs/localizer_data``); ``vista-mani train localizer`` (:mod:`.localizer_train`) reads them.
+
 Why rendered here: the localizer must work on exactly the images the agent sees (cow preset, 224x224,
 the env's SAPIEN renderer and lighting), and the scenes' instance segmentation gives exact masks for free.
 
@@ -22,17 +25,17 @@ only); and negatives: nouns of categories with no pixel in view, or descriptions
 view (empty mask). Categories with 1-9 pixels are left out (neither clearly present nor absent).
 
 Storage (``<out>/<split>.npz``): ``rgb`` (N, S, S, 3) uint8 at the model's input size (resized by
-:func:`~.learned.resize_rgb`, as at inference), ``seg`` (N, 224, 224) uint8 instance index + 1 (0 =
-background), per pair ``pair_frame``, ``pair_text`` (index into ``texts``), ``pair_type``,
-``pair_family`` (the text's family, also for negatives) and the instance list ``pair_inst`` sliced by
-``pair_offsets``; masks are ``isin(seg, inst + 1)``. ``manifest.json`` holds the config, counts and
-SHA-256 hashes. Deterministic for a seed (each scene version has its own RNG stream).
+:func:`~vista_mani.agents.localizers.learned.resize_rgb`, as at inference), ``seg`` (N, 224, 224)
+uint8 instance index + 1 (0 = background), per pair ``pair_frame``, ``pair_text`` (index into
+``texts``), ``pair_type``, ``pair_family`` (the text's family, also for negatives) and the instance
+list ``pair_inst`` sliced by ``pair_offsets``; masks are ``isin(seg, inst + 1)``. ``manifest.json``
+holds the config, counts and SHA-256 hashes. Deterministic for a seed (each scene version has its
+own RNG stream).
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import math
 import os
@@ -44,6 +47,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+
+from vista_mani.offline.files import sha256, splits_hash
 
 QTYPES: tuple[str, ...] = ("category", "furniture", "description", "uncommon", "negative")
 FAMILIES: tuple[str, ...] = ("category", "furniture", "description", "uncommon")
@@ -99,10 +104,10 @@ def _lang_split_name(split: str, kind: str) -> str:
 
 
 def _available_lang_splits() -> set[str]:
-    from vista_mani.envs.episodes.gen import langobjectnav as lang_dataset
     from vista_mani.envs.episodes.io import split_path
+    from vista_mani.envs.episodes.schema import LANGOBJECTNAV, LANGOBJECTNAV_SPLITS
 
-    return {s for s in lang_dataset.ALL_SPLITS if split_path(s, lang_dataset.TASK).is_file()}
+    return {s for s in LANGOBJECTNAV_SPLITS if split_path(s, LANGOBJECTNAV).is_file()}
 
 
 def plan_jobs(split: str, cfg: DataConfig) -> list[SceneJob]:
@@ -139,8 +144,8 @@ def _job(split: str, index: int, sid: str, variant: str | None, frames: int) -> 
 
 def _episodes_by_scene(split: str) -> tuple[dict, dict]:
     """ObjectNav / language episodes of the relevant splits grouped by scene id."""
-    from vista_mani.envs.episodes.gen import langobjectnav as lang_dataset
     from vista_mani.envs.episodes.io import load_split
+    from vista_mani.envs.episodes.schema import LANGOBJECTNAV
 
     have = _available_lang_splits()
     nav: dict[str, list[dict]] = {}
@@ -152,7 +157,7 @@ def _episodes_by_scene(split: str) -> tuple[dict, dict]:
         name = _lang_split_name(split, kind)
         if name not in have:
             continue
-        for ep in load_split(name, lang_dataset.TASK).episodes:
+        for ep in load_split(name, LANGOBJECTNAV).episodes:
             lang.setdefault(ep["scene"], []).append(ep)
     return nav, lang
 
@@ -199,18 +204,18 @@ def _poses(state, episodes: list[dict], n: int, rng: np.random.Generator, preset
         if np.hypot(*(tgt[:2] - path[k])) < 1.0 or k == len(path) - 1:
             yaw, hor = view_towards(tgt, x, y, cam, rot, look)
         else:
-            d = path[min(k + 1, len(path) - 1)] - path[k]
-            yaw, hor = snap_yaw(math.degrees(math.atan2(d[1], d[0]))), horizon()
+            heading = path[min(k + 1, len(path) - 1)] - path[k]
+            yaw, hor = snap_yaw(math.degrees(math.atan2(heading[1], heading[0]))), horizon()
         out.append(AgentPose(float(x), float(y), yaw, float(hor)))
     for _ in range(n_near):
         pool = objs if (rng.random() < 0.7 or not furn) else furn
         i = pool[int(rng.integers(len(pool)))]
         c = center(i)
-        d = np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])
+        dist = np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])
         lo, hi = (0.4, 2.5) if pool is objs else (0.8, 3.5)
-        cand = np.flatnonzero((d > lo) & (d < hi))
+        cand = np.flatnonzero((dist > lo) & (dist < hi))
         if cand.size == 0:
-            cand = np.argsort(d)[:5]
+            cand = np.argsort(dist)[:5]
         chosen = None
         for j in rng.permutation(cand)[:6]:  # prefer a point that can see the object
             x, y = pts[j]
@@ -294,7 +299,7 @@ def _render_jobs(args: tuple[list[SceneJob], DataConfig, bool]) -> list[dict]:
 
     ren = FrameRenderer(cfg.preset)
     out = []
-    it = _progress(jobs, f"render {split}", progress)
+    it = progress_bar(jobs, f"render {split}", progress)
     try:
         for job in it:
             rng = np.random.default_rng([cfg.seed, 0 if split == "train" else 1, job.index])
@@ -334,7 +339,8 @@ def _render_jobs(args: tuple[list[SceneJob], DataConfig, bool]) -> list[dict]:
     return out
 
 
-def _progress(it: Iterable, desc: str, enabled: bool):
+def progress_bar(it: Iterable, desc: str, enabled: bool):
+    """``it`` with a tqdm bar on stderr when ``enabled`` (the localizer pipeline's bars)."""
     if not enabled:
         return it
     from tqdm import tqdm
@@ -442,14 +448,6 @@ def counts(data: dict[str, np.ndarray]) -> dict:
     }
 
 
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def generate(
     cfg: DataConfig, splits: Iterable[str] = ("train", "val"), progress: bool = True
 ) -> dict:
@@ -495,9 +493,7 @@ def record_split(
         "scenes": sorted({s.split("~")[0] for s in data["scenes"].tolist()}),
         "scene_versions_list": data["scenes"].tolist(),
     }
-    manifest["hash"] = hashlib.sha256(
-        "".join(manifest["splits"][s]["sha256"] for s in sorted(manifest["splits"])).encode()
-    ).hexdigest()[:16]
+    manifest["hash"] = splits_hash(manifest["splits"])
     mpath.write_text(json.dumps(manifest, indent=1))
     return manifest
 

@@ -1,17 +1,23 @@
-"""Train and evaluate the ``learned`` localizer on the frames of :mod:`.learned_data`.
+"""Train and evaluate the ``learned`` localizer on the frames of :mod:`.localizer_data`.
 
-Training (``vista-mani train localizer``): BCE + soft Dice on the half-resolution logits, Adam with a
-cosine schedule, a fixed seed. Every 10th train apartment (all of its versions) is held out; it drives
-early stopping and tunes the default threshold (the one maximizing pooled pixel F1 over all held-out
-pairs, negatives included, so false alarms count). The val apartments are only used for the final
-report. A checkpoint (model, optimizer, RNG, history) is written at every evaluation; ``--resume``
-continues from it. The best held-out model is shipped in fp16 with its threshold and a model card
-(``localizer_learned.json``: data manifest hash, steps, time, val IoU per query type, size).
+``vista-mani train localizer`` writes the shipped weights ``data/models/localizer_learned.pt`` and
+their card ``localizer_learned.json`` (checkpoint and text-embedding cache in
+``runs/localizer_train``); ``vista-mani results localizer`` prints the val metrics of a weights file
+and writes nothing.
+
+Training: BCE + soft Dice on the half-resolution logits, Adam with a cosine schedule, a fixed seed.
+Every 10th train apartment (all of its versions) is held out; it drives early stopping and tunes the
+default threshold (the one maximizing pooled pixel F1 over all held-out pairs, negatives included,
+so false alarms count). The val apartments are only used for the final report. A checkpoint (model,
+optimizer, RNG, history) is written at every evaluation; ``--resume`` continues from it. The best
+held-out model is shipped in fp16 with its threshold and a model card (``localizer_learned.json``:
+data manifest hash, steps, time, val IoU per query type, size).
 
 Metrics (:func:`evaluate`): predictions are upsampled to 224x224 exactly as in
-:meth:`~.learned.LearnedLocalizer.relevance` and thresholded; per query type the mean IoU over pairs
-whose object is in view, and for negatives (object not in view) the false-positive rate: the fraction of
-queries with at least :data:`~.learned_data.MIN_PIXELS` predicted pixels (an agent would act on those).
+:meth:`~vista_mani.agents.localizers.learned.LearnedLocalizer.relevance` and thresholded; per query
+type the mean IoU over pairs whose object is in view, and for negatives (object not in view) the
+false-positive rate: the fraction of queries with at least :data:`~.localizer_data.MIN_PIXELS`
+predicted pixels (an agent would act on those).
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ from vista_mani.agents.localizers.learned import (
     save_weights,
 )
 from vista_mani.offline import localizer_data as ld
+from vista_mani.offline.train_loop import TrainLoop, start_run
 
 BINS = 100
 """Threshold resolution of the evaluation histograms (thresholds k / BINS)."""
@@ -188,7 +195,7 @@ def pair_histograms(
     frames = np.unique(pd.d["pair_frame"][pairs])
     sel = set(pairs.tolist())
     out_pairs, pos_h, neg_h = [], [], []
-    it = ld._progress(range(0, len(frames), 16), "evaluate", progress)
+    it = ld.progress_bar(range(0, len(frames), 16), "evaluate", progress)
     for s in it:
         fb = frames[s : s + 16]
         ps = [p for f in fb for p in pd.by_frame[int(f)] if p in sel]
@@ -313,7 +320,6 @@ def _vocabulary() -> list[str]:
 
 def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict:
     """Train, tune the threshold on the held-out train apartments, evaluate on val, ship the weights."""
-    from vista_mani.offline.train_loop import start_run
 
     rng, work = start_run(cfg)
     data_dir = Path(cfg.data)
@@ -335,10 +341,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     out_size = image_size // 2
     ho_eval = np.sort(rng.permutation(ho.pairs)[: cfg.eval_pairs])
-    from vista_mani.offline.train_loop import TrainLoop
-
-    loop = TrainLoop(cfg, work, model, opt, rng, higher_is_better=True, resume=resume,
-                     desc="train", progress=progress)  # fmt: skip
+    loop = TrainLoop(cfg, work, model, opt, rng, higher_is_better=True)
+    loop.start("train", resume=resume, progress=progress)
     while loop.running:
         model.train()
         frames, pairs, fidx = sample_batch(tr, cfg, rng)
@@ -514,7 +518,7 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
 
 
 def evaluate_cli(args: argparse.Namespace) -> int:
-    """``vista-mani train localizer --evaluate``-style report: mask IoU per query type on val frames."""
+    """``vista-mani results localizer``: mask IoU per query type on the val frames."""
     m = evaluate(
         args.weights,
         args.data,

@@ -1,12 +1,17 @@
 """``vista-mani train paf``: train the Perceptual Alignment Filter on (O_t, I_SD, I_inpaint, A_GT).
 
+Reads ``vista-mani data imagine``'s ``train.npz``; writes the shipped ``data/models/paf.pt`` (fp16,
+with its threshold) and the card ``paf.json``; checkpoints and imagined inputs go to ``--work``
+(``runs/paf_train``).
+
 The imagined inputs are made once per data split by the chosen imagination backend (default: the
 shipped ``diffusion`` model; I_SD per goal caption, I_inpaint per observation with
-:func:`~.diffusion.inpaint_mask`) and cached in ``<work>/imagined_<split>_<key>.npz``. Training: Adam
-1e-4 (the seed's setting), BCE + soft Dice, horizontal flips, imagined inputs blanked with
-probability ``blank_prob``. Every 10th train apartment is held out; its pixel F1 at the best
-threshold drives early stopping and picks the shipped step and the threshold. Checkpoints every
-evaluation (``--resume``), a wall-clock limit and ``--stop-at`` as in the other trainers.
+:func:`~vista_mani.agents.vista.imagination.diffusion.inpaint_mask`) and cached in
+``<work>/imagined_<split>_<key>.npz``. Training: Adam 1e-4 (the seed's setting), BCE + soft Dice,
+horizontal flips, imagined inputs blanked with probability ``blank_prob``. Every 10th train
+apartment is held out; its pixel F1 at the best threshold drives early stopping and picks the
+shipped step and the threshold. Checkpoints every evaluation (``--resume``), a wall-clock limit and
+``--stop-at`` as in the other trainers.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import numpy as np
 
 from vista_mani.agents.vista.imagination.base import caption_seed
 from vista_mani.agents.vista.models import paf as P
+from vista_mani.offline.train_loop import TrainLoop, start_run
 
 DATA = "runs/imagination_data"
 
@@ -214,7 +220,6 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
 
     from vista_mani.agents.vista.imagination.base import make_imaginer
     from vista_mani.offline.imagination_data import load
-    from vista_mani.offline.train_loop import start_run
 
     rng, work = start_run(cfg)
     data = load(Path(cfg.data) / "train.npz")
@@ -226,10 +231,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     mc = model.cfg
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     ho_true = targets(data, ho, mc.out_size)
-    from vista_mani.offline.train_loop import TrainLoop
-
-    loop = TrainLoop(cfg, work, model, opt, rng, higher_is_better=True, resume=resume,
-                     desc="train paf", progress=progress)  # fmt: skip
+    loop = TrainLoop(cfg, work, model, opt, rng, higher_is_better=True)
+    loop.start("train paf", resume=resume, progress=progress)
     while loop.running:
         model.train()
         idx = tr[rng.integers(0, len(tr), cfg.batch)]

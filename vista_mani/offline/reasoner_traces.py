@@ -1,8 +1,14 @@
 """``vista-mani train reasoner``: expert-labelled reasoning traces and a LoRA fine-tune of ``hf``.
 
-Why it lives in ``eval/``: the labels use privileged scene geometry (the true navigation grid and the
-geodesic distance field to the episode's success region, :func:`vista_mani.envs.geometry.goal_field`),
-which the agents package must never import. Nothing here starts the simulator.
+Writes ``<out>/pairs_train.jsonl``, ``<out>/pairs_heldout.jsonl``, ``<out>/manifest.json``
+(sources, counts, file hashes), ``<out>/{base,lora}`` and ``<out>/metrics.json``; the card
+``data/models/reasoner_hf.json``; and, when ``hf`` wins, the shipped model
+``data/models/reasoner_hf/{base,lora}``.
+
+Why it is an offline pipeline: the labels use privileged scene geometry (the true navigation grid
+and the geodesic distance field to the episode's success region,
+:func:`vista_mani.envs.geometry.goal_field`), which the agents package must never import. Nothing
+here starts the simulator; the training itself is :mod:`vista_mani.offline.reasoner_lora`.
 
 Pipeline:
 
@@ -48,7 +54,13 @@ from vista_mani.agents.vista.reasoning.base import (
     format_response,
 )
 from vista_mani.eval.results import atomic_write_text
-from vista_mani.offline.localizer_data import sha256
+from vista_mani.offline.files import sha256
+from vista_mani.offline.reasoner_lora import (
+    build_tiny_llama,
+    evaluate_choices,
+    finetune_lora,
+    train_full,
+)
 from vista_mani.paths import MODELS_DIR
 
 MODELS = MODELS_DIR
@@ -89,7 +101,7 @@ def _dir_bytes(path: Path) -> int:
     return sum(f.stat().st_size for f in Path(path).rglob("*") if f.is_file())
 
 
-def reasoning_input_from_dict(d: dict, where: str = "reasoning_input") -> ReasoningInput:
+def reasoning_input_from_dict(data: dict, where: str = "reasoning_input") -> ReasoningInput:
     """Rebuild the agent's :class:`ReasoningInput` from its ``dataclasses.asdict`` form."""
     try:
         cands = tuple(
@@ -98,17 +110,17 @@ def reasoning_input_from_dict(d: dict, where: str = "reasoning_input") -> Reason
                 description=str(c["description"]),
                 cues=tuple((str(n), float(v)) for n, v in c.get("cues", ())),
             )
-            for c in d["candidates"]
+            for c in data["candidates"]
         )
         return ReasoningInput(
-            instruction=str(d["instruction"]),
+            instruction=str(data["instruction"]),
             candidates=cands,
-            attention=str(d.get("attention", "")),
-            depth=str(d.get("depth", "")),
-            map=str(d.get("map", "")),
-            history=tuple(str(h) for h in d.get("history", ())),
-            mode=str(d.get("mode", "static")),
-            caption=str(d.get("caption", "")),
+            attention=str(data.get("attention", "")),
+            depth=str(data.get("depth", "")),
+            map=str(data.get("map", "")),
+            history=tuple(str(h) for h in data.get("history", ())),
+            mode=str(data.get("mode", "static")),
+            caption=str(data.get("caption", "")),
         )
     except (KeyError, TypeError, ValueError) as e:
         raise TraceError(f"{where}: malformed reasoning_input ({type(e).__name__}: {e})") from e
@@ -159,9 +171,9 @@ class GoalDistance:
         if not self.geom.frame.inside(rc):
             return math.inf, "unreachable"
         r, c = int(rc[0]), int(rc[1])
-        d = float(self.field[r, c])
-        if math.isfinite(d):
-            return d, "grid"
+        dist = float(self.field[r, c])
+        if math.isfinite(dist):
+            return dist, "grid"
         if self._snap_m[r, c] > SNAP_M:
             return math.inf, "unreachable"
         rr, cc = self._snap_idx[0, r, c], self._snap_idx[1, r, c]
@@ -174,9 +186,9 @@ class GoalDistance:
 def expert_choice(keys: list[str], distances: list[float]) -> str | None:
     """The key of the geodesically nearest candidate (ties: the earlier key); None if none reach."""
     best = None
-    for k, d in zip(keys, distances, strict=True):
-        if math.isfinite(d) and (best is None or d < best[1]):
-            best = (k, d)
+    for k, dist in zip(keys, distances, strict=True):
+        if math.isfinite(dist) and (best is None or dist < best[1]):
+            best = (k, dist)
     return best[0] if best else None
 
 
@@ -312,9 +324,9 @@ def collect_pairs(runs: list[str | Path], progress: bool = False) -> dict:
                     continue
                 world = start_frame_to_world(xy, (x0, y0, yaw0))
                 q = [dist.query(float(x), float(y)) for x, y in world]
-                d = [v for v, _ in q]
+                dists = [v for v, _ in q]
                 counts.update(f"points_{how}" for _, how in q)
-                expert = expert_choice(inp.keys, d)
+                expert = expert_choice(inp.keys, dists)
                 if expert is None:
                     counts["skipped_unreachable"] += 1
                     continue
@@ -326,7 +338,7 @@ def collect_pairs(runs: list[str | Path], progress: bool = False) -> dict:
                         "keys": inp.keys,
                         "geodesic_m": {
                             k: (round(v, 4) if math.isfinite(v) else None)
-                            for k, v in zip(inp.keys, d, strict=True)
+                            for k, v in zip(inp.keys, dists, strict=True)
                         },
                         "expert": expert,
                         "agent_choice": row.get("choice"),
@@ -355,35 +367,6 @@ def split_by_episode(pairs: list[dict], episode_order: list[str], every: int) ->
 
 
 # ----------------------------------------------------------------------------- training
-def train_full(examples: list[dict], base: str | Path, steps: int, lr: float, seed: int,
-               batch: int, progress: bool = True) -> dict:  # fmt: skip
-    """Train every weight of the tiny base on the pairs (response-only loss) and save it in place.
-
-    Why: a random-init 64-wide LLaMA has no language to steer, so a LoRA adapter on its attention
-    projections alone learns the answer format slowly; a short full pass first gives it one.
-    """
-    import torch
-    from transformers import AutoModelForCausalLM, AutoTokenizer
-
-    from vista_mani.agents.vista.reasoning.hf import sft_train
-
-    t0 = time.time()
-    torch.manual_seed(seed)
-    tok = AutoTokenizer.from_pretrained(str(base), local_files_only=True)
-    model = AutoModelForCausalLM.from_pretrained(str(base), local_files_only=True)
-    model.train()
-    losses = sft_train(model, tok, examples, steps, lr, seed, batch, "full", progress)
-    model.save_pretrained(str(base))
-    return {
-        "steps": steps,
-        "lr": lr,
-        "batch": batch,
-        "first_loss": losses[0] if losses else None,
-        "final_loss": losses[-1] if losses else None,
-        "minutes": (time.time() - t0) / 60,
-    }
-
-
 def _items(pairs: list[dict]) -> list[tuple[ReasoningInput, str]]:
     return [(reasoning_input_from_dict(p["reasoning_input"]), p["expert"]) for p in pairs]
 
@@ -417,21 +400,16 @@ def train_and_evaluate(
     """Build the tiny base in ``work/base``, train it, LoRA to ``work/lora``, score hf vs rules."""
     import torch
 
-    from vista_mani.agents.vista.reasoning.hf import (
-        HFReasoner,
-        build_tiny_llama,
-        evaluate_choices,
-        finetune_lora,
-    )
+    from vista_mani.agents.vista.reasoning.hf import HFReasoner
     from vista_mani.agents.vista.reasoning.rules import RulesReasoner
 
     if not train or not val:
         raise TraceError(f"need train and held-out pairs; got {len(train)} and {len(val)}")
     torch.manual_seed(seed)
     base, lora = Path(work) / "base", Path(work) / "lora"
-    for d in (base, lora):
-        if d.exists():
-            shutil.rmtree(d)
+    for folder in (base, lora):
+        if folder.exists():
+            shutil.rmtree(folder)
     t0 = time.time()
     texts = [t for p in train for t in (p["prompt"], p["response"])]
     build_tiny_llama(base, texts, seed=seed)
@@ -442,9 +420,8 @@ def train_and_evaluate(
         else None
     )
     lo = finetune_lora(
-        examples, str(base), str(lora), steps=lora_steps, lr=lora_lr, rank=rank, seed=seed,
-        batch=batch, progress=progress,
-    )  # fmt: skip
+        examples, str(base), str(lora), lora_steps, lora_lr, rank, seed, batch, progress
+    )
     train_min = (time.time() - t0) / 60
     items = _items(val)
     t1 = time.time()
@@ -483,19 +460,26 @@ def ship(base: Path, lora: Path, dest: Path) -> int:
 
 def _command(args: argparse.Namespace) -> str:
     argv = ["--runs", *map(str, args.runs), "--out", str(args.out)]
-    for name in ("holdout_every", "full_steps", "full_lr", "lora_steps", "lora_lr", "rank",
-                 "batch", "seed"):  # fmt: skip
+    for name in "holdout_every full_steps full_lr lora_steps lora_lr rank batch seed".split():
         argv += [f"--{name.replace('_', '-')}", str(getattr(args, name))]
     return "vista-mani train reasoner " + shlex.join(argv)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    p.add_argument("--runs", nargs="+", default=["runs/ais_calibration"],
-                   help="finished vista run folders on train splits")  # fmt: skip
+    p.add_argument(
+        "--runs",
+        nargs="+",
+        default=["runs/ais_calibration"],
+        help="finished vista run folders on train splits",
+    )
     p.add_argument("--out", default="runs/reasoner_train", help="pairs, model and metrics go here")
     p.add_argument("--holdout-every", type=int, default=5, help="every N-th episode is held out")
-    p.add_argument("--full-steps", type=int, default=0,
-                   help="full-model steps before LoRA (0: LoRA on the random base only)")  # fmt: skip
+    p.add_argument(
+        "--full-steps",
+        type=int,
+        default=0,
+        help="full-model steps before LoRA (0: LoRA on the random base only)",
+    )
     p.add_argument("--full-lr", type=float, default=3e-3)
     p.add_argument("--lora-steps", type=int, default=200)
     p.add_argument("--lora-lr", type=float, default=2e-3)
@@ -525,8 +509,12 @@ def cli(args: argparse.Namespace) -> int:
     for name, rows in (("pairs_train.jsonl", train), ("pairs_heldout.jsonl", val)):
         atomic_write_text(out / name, "".join(json.dumps(r) + "\n" for r in rows))
         files[name] = {"rows": len(rows), "sha256": sha256(out / name)}
-    counts = {**data["counts"], "train_pairs": len(train), "heldout_pairs": len(val),
-              "heldout_episodes": len({(p["run"], p["episode_id"]) for p in val})}  # fmt: skip
+    counts = {
+        **data["counts"],
+        "train_pairs": len(train),
+        "heldout_pairs": len(val),
+        "heldout_episodes": len({(p["run"], p["episode_id"]) for p in val}),
+    }
     manifest = {
         "schema_version": 1,
         "sources": data["sources"],
@@ -543,10 +531,17 @@ def cli(args: argparse.Namespace) -> int:
         return 0
     try:
         res = train_and_evaluate(
-            train, val, out, full_steps=args.full_steps, full_lr=args.full_lr,
-            lora_steps=args.lora_steps, lora_lr=args.lora_lr, rank=args.rank, batch=args.batch,
+            train,
+            val,
+            out,
+            full_steps=args.full_steps,
+            full_lr=args.full_lr,
+            lora_steps=args.lora_steps,
+            lora_lr=args.lora_lr,
+            rank=args.rank,
+            batch=args.batch,
             seed=args.seed,
-        )  # fmt: skip
+        )
     except TraceError as e:
         raise SystemExit(f"train reasoner: {e}") from e
     better = res["hf"]["accuracy"] > res["rules"]["accuracy"]

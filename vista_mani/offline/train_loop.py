@@ -5,7 +5,8 @@ reproducible the same way: a fixed seed, a warm-up + cosine schedule over ``step
 every ``eval_every`` steps that keeps the best held-out state, a checkpoint at every evaluation that
 ``--resume`` continues bit-exactly (model, optimiser, numpy and torch RNG states), a wall-clock limit
 (``time_limit_min``, 0 = none) and ``stop_at`` to replay a run that the limit cut, with the same
-learning rates. A trainer's config needs the fields ``steps``, ``eval_every``, ``patience``,
+learning rates. The loop writes only ``<work>/checkpoint.pt``; each trainer writes its own weights
+and card. A trainer's config needs the fields ``steps``, ``eval_every``, ``patience``,
 ``time_limit_min``, ``stop_at`` (and ``lr``, ``warmup`` for :meth:`TrainLoop.lr_at`).
 """
 
@@ -35,6 +36,9 @@ def start_run(cfg: Any) -> tuple[np.random.Generator, Path]:
 
 
 class TrainLoop:
+    """One trainer's loop state. Construct it with the model and optimiser, then :meth:`start` it
+    (resume, progress bar, clock) right before the first step."""
+
     def __init__(
         self,
         cfg: Any,
@@ -43,12 +47,7 @@ class TrainLoop:
         opt,
         rng: np.random.Generator,
         higher_is_better: bool,
-        resume: bool = False,
-        desc: str = "train",
-        progress: bool = True,
     ):
-        import torch
-
         self.cfg, self.model, self.opt, self.rng = cfg, model, opt, rng
         self.higher = higher_is_better
         self.ckpt = Path(work) / "checkpoint.pt"
@@ -61,6 +60,18 @@ class TrainLoop:
             "history": [],
         }
         self.best_state: dict | None = None
+        self.bar = None
+        self.losses: list[float] = []
+        self.stop = ""
+        self._over = self._cut = False
+        self.t_start = time.time()
+
+    def start(self, desc: str, resume: bool = False, progress: bool = True) -> None:
+        """Continue from ``<work>/checkpoint.pt`` when ``resume`` (model, optimiser, state, numpy
+        and torch RNG), open the ``desc`` progress bar, start the wall clock."""
+        import torch
+
+        cfg, model, opt, rng = self.cfg, self.model, self.opt, self.rng
         if resume and self.ckpt.is_file():
             c = torch.load(self.ckpt, map_location="cpu", weights_only=False)
             model.load_state_dict(c["model"])
@@ -69,18 +80,17 @@ class TrainLoop:
             rng.bit_generator.state = c["rng"]
             torch.set_rng_state(c["torch_rng"])
             print(f"resumed at step {self.state['step']}", file=sys.stderr)
-        self.bar = None
         if progress:
             from tqdm import tqdm
 
             self.bar = tqdm(
-                total=cfg.steps, initial=self.state["step"], desc=desc, file=sys.stderr,
+                total=cfg.steps,
+                initial=self.state["step"],
+                desc=desc,
+                file=sys.stderr,
                 dynamic_ncols=True,
-            )  # fmt: skip
+            )
         self.t_start = time.time() - self.state["elapsed"]
-        self.losses: list[float] = []
-        self.stop = ""
-        self._over = self._cut = False
 
     # ------------------------------------------------------------------ schedule
     def lr_at(self, step: int) -> float:

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from vista_mani.agents.nav.frontier import Frontier, FrontierContext
+from vista_mani.agents.nav.mapping import backproject, body_to_map
 from vista_mani.paths import model_file
 
 
@@ -126,9 +127,11 @@ class CommonsenseScorer:
             prior = np.array(
                 [np.clip(math.log(max(lift[f], 1e-6)), -1.0, 2.0) for f in self.furniture]
             )
-        named = {
-            f for f, ns in self.stats["furniture_nouns"].items() for _ in _find(goal, ns)
-        } if goal else set()  # fmt: skip
+        named = (
+            {f for f, ns in self.stats["furniture_nouns"].items() for _ in _find(goal, ns)}
+            if goal
+            else set()
+        )
         for i, f in enumerate(self.furniture):
             if f in named:
                 prior[i] += 2.0
@@ -143,8 +146,6 @@ class CommonsenseScorer:
             return
         model = self._landmark_model()
         rel = np.asarray(model.relevance_many(observation, self.queries))
-        from vista_mani.agents.nav.mapping import backproject, body_to_map
-
         if not self.evidence:
             self.evidence = [np.zeros((0, 2)) for _ in self.furniture]
         thr = float(getattr(model, "threshold", 0.5))
@@ -155,9 +156,12 @@ class CommonsenseScorer:
             if mask.sum() < 20:  # a few stray pixels are not a sofa
                 continue
             body, _ = backproject(
-                observation["depth"], observation["intrinsics"], observation["camera_pose"],
-                stride=4, mask=mask,
-            )  # fmt: skip
+                observation["depth"],
+                observation["intrinsics"],
+                observation["camera_pose"],
+                stride=4,
+                mask=mask,
+            )
             if len(body) == 0:
                 continue
             pts = body_to_map(body, pose)[:, :2]

@@ -47,30 +47,25 @@ from vista_mani.agents.localizers.base import (
     localizer_class,
     make_localizer,
 )
-from vista_mani.agents.nav.frontier import (
-    FrontierContext,
-    FrontierExplorer,
-    FrontierScorer,
+from vista_mani.agents.nav.frontier import FrontierContext, FrontierExplorer, FrontierScorer
+from vista_mani.agents.nav.mapping import MapConfig, OccupancyMap, Pose2D, PoseTracker
+from vista_mani.agents.nav.planning import (
     PlanFollower,
     PlanGrid,
     PlannerConfig,
     choose_action,
     disc_mask,
 )
-from vista_mani.agents.nav.mapping import (
+from vista_mani.envs.actions import (
+    HORIZON_LIMITS_DEG,
     LOOK_DOWN,
     LOOK_UP,
     MOVE_AHEAD,
     ROTATE_LEFT,
     ROTATE_RIGHT,
     STOP,
-    MapConfig,
-    OccupancyMap,
-    Pose2D,
-    PoseTracker,
 )
 
-HORIZON_LIMITS = (-30.0, 60.0)
 #: Constructor parameter names under which a model-loading localizer may take ``localizer_path``.
 PATH_PARAMS = ("path", "model_path", "checkpoint", "weights", "localizer_path")
 
@@ -156,7 +151,8 @@ class CowPolicy(BasePolicy):
         cell_size: float = 0.05,
         inflation: float = 0.18,
     ) -> None:
-        if explore_horizon % 30 != 0 or not HORIZON_LIMITS[0] <= explore_horizon <= HORIZON_LIMITS[1]:  # fmt: skip
+        lo, hi = HORIZON_LIMITS_DEG
+        if explore_horizon % 30 != 0 or not lo <= explore_horizon <= hi:
             raise PolicyOptionError(
                 f"option explore_horizon={explore_horizon!r}: must be a multiple of 30 in [-30, 60]"
             )
@@ -427,7 +423,8 @@ class CowPolicy(BasePolicy):
         if abs(dyaw) > self.rotate_deg / 2:
             return ROTATE_LEFT if dyaw > 0 else ROTATE_RIGHT
         down = math.degrees(math.atan2(self.camera_height - z, max(1e-6, math.hypot(dx, dy))))
-        want = min(HORIZON_LIMITS[1], max(HORIZON_LIMITS[0], round(down / self.look_deg) * self.look_deg))  # fmt: skip
+        lo, hi = HORIZON_LIMITS_DEG
+        want = min(hi, max(lo, round(down / self.look_deg) * self.look_deg))
         if abs(want - horizon) > 1e-3:
             return LOOK_DOWN if want > horizon else LOOK_UP
         return None

@@ -41,8 +41,9 @@ def ground_instruction(instruction: str) -> GroundedGoal:
     if hits:
         m = hits[-1]
         room = m.group("room")
-        return GroundedGoal(m.group("lm").strip().lower(), room.strip().lower() if room else None,
-                            "stop clause")  # fmt: skip
+        return GroundedGoal(
+            m.group("lm").strip().lower(), room.strip().lower() if room else None, "stop clause"
+        )
     hits = list(_LAST_THE.finditer(text))
     if hits:
         return GroundedGoal(hits[-1].group(1).strip().lower(), None, "last noun phrase")

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-MOVE_AHEAD, ROTATE_LEFT, ROTATE_RIGHT, LOOK_UP, LOOK_DOWN, STOP = range(6)
+from vista_mani.envs.actions import MOVE_AHEAD, ROTATE_LEFT, ROTATE_RIGHT
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,9 @@ class Pose2D:
         return math.radians(self.yaw)
 
 
-def apply_action(pose: Pose2D, action: int, step_size: float = 0.25, rotate_deg: float = 30.0) -> Pose2D:  # fmt: skip
+def apply_action(
+    pose: Pose2D, action: int, step_size: float = 0.25, rotate_deg: float = 30.0
+) -> Pose2D:
     """The pose after ``action`` succeeded (MoveAhead moves, turns turn, everything else stays)."""
     if action == MOVE_AHEAD:
         return Pose2D(
@@ -241,7 +243,12 @@ class OccupancyMap:
             return
         lo, hi = rc.min(axis=0), rc.max(axis=0)
         b = self.bbox
-        self.bbox = [min(b[0], int(lo[0])), min(b[1], int(lo[1])), max(b[2], int(hi[0])), max(b[3], int(hi[1]))]  # fmt: skip
+        self.bbox = [
+            min(b[0], int(lo[0])),
+            min(b[1], int(lo[1])),
+            max(b[2], int(hi[0])),
+            max(b[3], int(hi[1])),
+        ]
 
     # ------------------------------------------------------------ integration
     def mark_free_disc(self, xy: tuple[float, float], radius: float) -> None:
@@ -260,7 +267,8 @@ class OccupancyMap:
         """The agent stood at ``a`` (and moved in a straight line from ``b``): those cells are
         navigable whatever the inflated map says."""
         b = a if b is None else b
-        n = max(2, int(math.ceil(math.hypot(a[0] - b[0], a[1] - b[1]) / (self.config.cell_size / 4))) + 1)  # fmt: skip
+        length = math.hypot(a[0] - b[0], a[1] - b[1])
+        n = max(2, int(math.ceil(length / (self.config.cell_size / 4))) + 1)
         t = np.linspace(0.0, 1.0, n)[:, None]
         pts = np.asarray(b, dtype=np.float64) + t * (np.asarray(a) - np.asarray(b))
         rc = self.to_cell(pts)
@@ -371,9 +379,13 @@ class OccupancyMap:
     def target_height(self) -> np.ndarray:
         """Mean height (m) of the confident points per cell (NaN where none fell)."""
         with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(self._height_n > 0, self._height_sum / np.maximum(self._height_n, 1), np.nan)  # fmt: skip
+            return np.where(
+                self._height_n > 0, self._height_sum / np.maximum(self._height_n, 1), np.nan
+            )
 
-    def mark_blocked_ahead(self, pose: Pose2D, distance: float = 0.3, half_width: float = 0.1) -> None:  # fmt: skip
+    def mark_blocked_ahead(
+        self, pose: Pose2D, distance: float = 0.3, half_width: float = 0.1
+    ) -> None:
         """A MoveAhead from ``pose`` failed: something the camera missed is in front; mark a short bar
         of cells across the heading ``distance`` m ahead so the planner routes around it."""
         cs = self.config.cell_size
@@ -385,7 +397,9 @@ class OccupancyMap:
         rc = rc[self.inside(rc)]
         self.blocked[rc[:, 0], rc[:, 1]] = True
 
-    def crop_bounds(self, margin_cells: int, extra: np.ndarray | None = None) -> tuple[int, int, int, int]:  # fmt: skip
+    def crop_bounds(
+        self, margin_cells: int, extra: np.ndarray | None = None
+    ) -> tuple[int, int, int, int]:
         """(r0, r1, c0, c1), end-exclusive, of the observed area (plus ``extra`` cells) with a margin."""
         r0, c0, r1, c1 = self.bbox
         if extra is not None and len(extra):

@@ -1,4 +1,4 @@
-"""Episode data sets: RoboTHOR-format records, their on-disk layout, validation and hashing.
+"""Episode data sets on disk: reading, writing, hashing and manifests (records: :mod:`.schema`).
 
 Layout: ``vista_mani/data/datasets/<task>/<split>.jsonl.gz`` (one JSON episode per line, in the split's
 fixed evaluation order) and ``manifest.json`` beside them (counts, rejections, content hashes). Set
@@ -6,9 +6,6 @@ fixed evaluation order) and ``manifest.json`` beside them (counts, rejections, c
 ``{x, y, z}`` keys are kept, with ``z`` the height (0 on the floor). ``initial_horizon`` records the
 data set's value, but the preset's initial horizon is what the environment uses (SPEC §3 presets differ
 only in camera settings, not in episodes).
-
-Order: the file order interleaves scenes and categories (episode ``(scene s, category c, repeat r)``
-sorts by ``(r, (c - s) mod 12, s)``), so the first N episodes of a split cover many scenes and categories.
 """
 
 from __future__ import annotations
@@ -17,31 +14,13 @@ import gzip
 import hashlib
 import io
 import json
-import math
 import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from vista_mani.envs.episodes.schema import OBJECTNAV, EpisodeError, validate_episode
 from vista_mani.paths import DATASETS_DIR
-
-REQUIRED_FIELDS: dict[str, type | tuple[type, ...]] = {
-    "id": str,
-    "scene": str,
-    "split": str,
-    "task": str,
-    "object_type": str,
-    "target_instance_id": str,
-    "target_position": list,
-    "initial_position": dict,
-    "initial_orientation": (int, float),
-    "initial_horizon": (int, float),
-    "shortest_path": list,
-    "shortest_path_length": (int, float),
-}
-
-
-class EpisodeError(ValueError):
-    """A data set file or record is malformed; the message names the file, episode, field and value."""
 
 
 def data_root() -> Path:
@@ -51,36 +30,8 @@ def data_root() -> Path:
     return DATASETS_DIR
 
 
-def split_path(split: str, task: str = "objectnav", root: Path | None = None) -> Path:
+def split_path(split: str, task: str = OBJECTNAV, root: Path | None = None) -> Path:
     return (root or data_root()) / task / f"{split}.jsonl.gz"
-
-
-def validate_episode(ep: dict, where: str = "episode") -> None:
-    """Raise :class:`EpisodeError` naming the field when ``ep`` is not a valid episode record."""
-    if not isinstance(ep, dict):
-        raise EpisodeError(f"{where}: expected a JSON object, got {type(ep).__name__}")
-    eid = ep.get("id", "?")
-    for name, typ in REQUIRED_FIELDS.items():
-        if name not in ep:
-            raise EpisodeError(f"{where} {eid}: missing field {name!r}")
-        if not isinstance(ep[name], typ) or isinstance(ep[name], bool):
-            raise EpisodeError(
-                f"{where} {eid}: field {name!r} has type {type(ep[name]).__name__}, value {ep[name]!r}"
-            )
-    for k in ("x", "y", "z"):
-        v = ep["initial_position"].get(k)
-        if not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise EpisodeError(f"{where} {eid}: field 'initial_position.{k}' is {v!r}")
-    spl = ep["shortest_path_length"]
-    if not math.isfinite(spl) or spl <= 0:
-        raise EpisodeError(
-            f"{where} {eid}: field 'shortest_path_length' is {spl!r}; unreachable (inf) or degenerate (0) "
-            "episodes must be rejected when the data set is generated"
-        )
-    if float(ep["initial_orientation"]) % 30 != 0:
-        raise EpisodeError(
-            f"{where} {eid}: field 'initial_orientation' {ep['initial_orientation']!r} is not a multiple of 30"
-        )
 
 
 def encode_jsonl(episodes: list[dict]) -> bytes:
@@ -130,7 +81,7 @@ class EpisodeSet:
 _CACHE: dict[tuple[str, str, str], EpisodeSet] = {}
 
 
-def load_split(split: str, task: str = "objectnav", root: Path | None = None) -> EpisodeSet:
+def load_split(split: str, task: str = OBJECTNAV, root: Path | None = None) -> EpisodeSet:
     """Load and re-check a split; raises :class:`EpisodeError` with the file and line on bad data."""
     path = split_path(split, task, root)
     key = (str(path), split, task)
@@ -164,7 +115,7 @@ def load_split(split: str, task: str = "objectnav", root: Path | None = None) ->
     return es
 
 
-def load_manifest(task: str = "objectnav", root: Path | None = None) -> dict:
+def load_manifest(task: str = OBJECTNAV, root: Path | None = None) -> dict:
     path = (root or data_root()) / task / "manifest.json"
     if not path.exists():
         raise EpisodeError(f"{path}: no manifest; run `vista-mani datasets generate`")
@@ -199,8 +150,6 @@ def verify_splits(task: str, split_names, root: Path | None = None, validate=Non
 
 def report_problems(problems: list[str]) -> int:
     """Print ``problems`` (stderr) and a verdict (stdout); the CLI exit status."""
-    import sys
-
     for p in problems:
         print(p, file=sys.stderr)
     print("ok" if not problems else f"{len(problems)} problem(s)")

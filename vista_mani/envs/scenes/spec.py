@@ -304,6 +304,11 @@ def _tuple(v: Any) -> tuple:
     return tuple(_tuple(x) if isinstance(x, list) else x for x in v)
 
 
+def rgba(rgb, alpha: float = 1.0) -> tuple[float, float, float, float]:
+    """A :class:`Part` colour from an sRGB triple (opaque unless ``alpha`` says otherwise)."""
+    return (float(rgb[0]), float(rgb[1]), float(rgb[2]), alpha)
+
+
 # ---------------------------------------------------------------------- transforms
 def yaw_quat(yaw: float) -> tuple[float, float, float, float]:
     """Quaternion (w, x, y, z) of a rotation by ``yaw`` about +z."""

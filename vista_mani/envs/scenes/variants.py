@@ -1,13 +1,13 @@
 """Scene variants for the Pasture-style described-object splits.
 
-A variant is a base apartment (:func:`~.scene_gen.generate_scene`) with objects added or moved, under the
+A variant is a base apartment (:func:`~.gen.generate.generate_scene`) with objects added or moved, under the
 scene id ``"<base>~<variant>"`` (e.g. ``"val_003~hidden"``). Rooms, furniture and the 12 base targets are
 those of the base scene (same layout sub-seed); the variant's own objects are placed by the same rules
 (overlap, doorways, navigability) and the result must pass the same findability check.
 
 Variants (:data:`VARIANTS`):
 
-* ``uncommon``: the 12 long-tail objects of :mod:`.uncommon` (``Teapot_00`` ...) are added;
+* ``uncommon``: the 12 long-tail objects of :mod:`.assets.uncommon` (``Teapot_00`` ...) are added;
 * ``appearance_distractors``: per category one more instance (``Apple_01``) with another colour;
 * ``spatial_distractors``: per category one more instance with the *same* appearance, on another type of
   furniture (or, for floor objects, in another room) than the original. A category whose distractor
@@ -31,20 +31,18 @@ from functools import lru_cache
 
 from vista_mani.envs.scenes.assets import furniture as fur
 from vista_mani.envs.scenes.assets.objects import COLOR_PALETTES, SIZE_SCALES, build_target
-from vista_mani.envs.scenes.gen.generate import (
-    Instance,
-    TargetNotFindable,
-    _Ctx,
-    _obj_bounds,
-    _place_target,
-    _r,
-    _try_surface,
+from vista_mani.envs.scenes.gen.errors import SceneGenerationError, TargetNotFindable
+from vista_mani.envs.scenes.gen.generate import generate_scene, generate_variant
+from vista_mani.envs.scenes.gen.rects import footprint
+from vista_mani.envs.scenes.gen.targets import (
+    PlacementContext,
     floor_instance_at,
-    footprint,
-    generate_scene,
-    generate_variant,
+    object_bounds,
+    place_on_surface,
+    place_target,
+    target_instance,
 )
-from vista_mani.envs.scenes.spec import SceneSpec
+from vista_mani.envs.scenes.spec import Instance, SceneSpec
 
 VARIANTS: tuple[str, ...] = (
     "uncommon",
@@ -83,17 +81,16 @@ def _renamed(inst: Instance, k: int) -> Instance:
 
 
 # ----------------------------------------------------------------------------- uncommon
-def _uncommon(ctx: _Ctx, targets: list[Instance]) -> list[Instance]:
+def _uncommon(ctx: PlacementContext, targets: list[Instance]) -> list[Instance]:
     from vista_mani.envs.scenes.assets.uncommon import (
         UNCOMMON_CATEGORIES,
         UNCOMMON_PLACEMENT,
         build_uncommon,
     )
-    from vista_mani.envs.scenes.gen.generate import SceneGenerationError
 
     out = list(targets)
     for cat in UNCOMMON_CATEGORIES:
-        inst = _place_target(
+        inst = place_target(
             ctx,
             cat,
             build=lambda size, c=cat: build_uncommon(c, ctx.rng, size=size),
@@ -106,14 +103,14 @@ def _uncommon(ctx: _Ctx, targets: list[Instance]) -> list[Instance]:
 
 
 # ----------------------------------------------------------------------------- distractors
-def _appearance_distractors(ctx: _Ctx, targets: list[Instance]) -> list[Instance]:
+def _appearance_distractors(ctx: PlacementContext, targets: list[Instance]) -> list[Instance]:
     out = list(targets)
     for t in targets:
         colors = sorted(c for c in COLOR_PALETTES[t.category] if c != t.attributes["color"])
         color = colors[int(ctx.rng.integers(len(colors)))]
         inst = None
         for avoid in (frozenset({t.support or t.room}), frozenset({t.support} - {None})):
-            inst = _place_target(
+            inst = place_target(
                 ctx,
                 t.category,
                 build=lambda size, c=t.category, col=color: build_target(c, ctx.rng, size, col),
@@ -126,7 +123,7 @@ def _appearance_distractors(ctx: _Ctx, targets: list[Instance]) -> list[Instance
     return out
 
 
-def _spatial_distractors(ctx: _Ctx, targets: list[Instance]) -> list[Instance]:
+def _spatial_distractors(ctx: PlacementContext, targets: list[Instance]) -> list[Instance]:
     out = list(targets)
     for t in targets:
         if t.support is not None:
@@ -137,7 +134,7 @@ def _spatial_distractors(ctx: _Ctx, targets: list[Instance]) -> list[Instance]:
         inst = None
         loose = frozenset({t.support}) if t.support else frozenset()
         for avoid in (strict, loose):
-            inst = _place_target(
+            inst = place_target(
                 ctx, t.category, build=lambda size, t=t: (t.parts, dict(t.attributes)), avoid=avoid
             )
             if inst is not None:
@@ -148,12 +145,12 @@ def _spatial_distractors(ctx: _Ctx, targets: list[Instance]) -> list[Instance]:
 
 
 # ----------------------------------------------------------------------------- hidden
-def _try_under(ctx: _Ctx, cat, parts, attrs, furn: Instance) -> Instance | None:
+def _try_under(ctx: PlacementContext, cat, parts, attrs, furn: Instance) -> Instance | None:
     """On the floor under ``furn``'s top, clear of its legs and panels, or None."""
-    lo, hi = _obj_bounds(parts)
+    lo, hi = object_bounds(parts)
     h = hi[2] - lo[2]
     hx, hy = (hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2
-    boxes = [fur._part_aabb(p) for p in furn.parts]
+    boxes = [fur.part_aabb(p) for p in furn.parts]
     covers = [b for b in boxes if b[0][2] >= h + 0.06]
     if not covers:
         return None
@@ -182,20 +179,11 @@ def _try_under(ctx: _Ctx, cat, parts, attrs, furn: Instance) -> Instance | None:
         x = furn.position[0] + cf * u - sf * v
         y = furn.position[1] + sf * u + cf * v
         yaw = math.atan2(math.sin(furn.yaw + rel), math.cos(furn.yaw + rel))
-        return Instance(
-            f"{cat}_00",
-            "target",
-            cat,
-            _r((x, y, 0.0)),
-            round(yaw, 9),
-            tuple(parts),
-            room=furn.room,
-            attributes=attrs,
-        )
+        return target_instance(cat, parts, attrs, furn.room, (x, y, 0.0), yaw)
     return None
 
 
-def _hide(ctx: _Ctx, t: Instance) -> Instance | None:
+def _hide(ctx: PlacementContext, t: Instance) -> Instance | None:
     rng = ctx.rng
     furn = [p.inst for p in ctx.furniture if p.inst.category in UNDER_TYPES + INSIDE_TYPES]
     order = [furn[i] for i in rng.permutation(len(furn))]
@@ -213,7 +201,7 @@ def _hide(ctx: _Ctx, t: Instance) -> Instance | None:
                 rel = "inside"
                 for srf in fur.support_surfaces(f):
                     if math.isfinite(srf.clearance):
-                        inst = _try_surface(ctx, t.category, parts, attrs, srf, f.room)
+                        inst = place_on_surface(ctx, t.category, parts, attrs, srf, f.room)
                         if inst is not None:
                             break
             if inst is not None:
@@ -223,14 +211,14 @@ def _hide(ctx: _Ctx, t: Instance) -> Instance | None:
 
 
 def _hidden(
-    ctx: _Ctx, targets: list[Instance], keep: frozenset[str] = frozenset()
+    ctx: PlacementContext, targets: list[Instance], keep: frozenset[str] = frozenset()
 ) -> list[Instance]:
     return [t if t.id in keep else (_hide(ctx, t) or t) for t in targets]
 
 
-def _beside(ctx: _Ctx, t: Instance, furn: Instance) -> Instance | None:
+def _beside(ctx: PlacementContext, t: Instance, furn: Instance) -> Instance | None:
     """On the floor in plain view beside ``furn`` (centre at most 0.9 m from its footprint)."""
-    lo, hi = _obj_bounds(t.parts)
+    lo, hi = object_bounds(t.parts)
     ext = max(hi[0] - lo[0], hi[1] - lo[1]) / 2
     room = next(r for r in ctx.rooms if r.id == furn.room)
     rect = footprint(furn)
@@ -253,10 +241,10 @@ def _beside(ctx: _Ctx, t: Instance, furn: Instance) -> Instance | None:
     return None
 
 
-def _on_nearby(ctx: _Ctx, t: Instance, furn: Instance) -> Instance | None:
+def _on_nearby(ctx: PlacementContext, t: Instance, furn: Instance) -> Instance | None:
     """On the top of another piece of furniture whose footprint is close enough to ``furn`` that the
     object's centre is within :data:`~.descriptions.NEAR_M` of it."""
-    from vista_mani.envs.episodes.language.descriptions import NEAR_M, _rect_gap
+    from vista_mani.envs.episodes.language.descriptions import NEAR_M, rect_gap
 
     rect = footprint(furn)
     for p in ctx.furniture:
@@ -265,13 +253,15 @@ def _on_nearby(ctx: _Ctx, t: Instance, furn: Instance) -> Instance | None:
         for srf in fur.support_surfaces(p.inst):
             if math.isfinite(srf.clearance) or srf.z > 1.2:
                 continue
-            inst = _try_surface(ctx, t.category, t.parts, dict(t.attributes), srf, furn.room)
-            if inst is not None and _rect_gap(rect, *inst.position[:2]) < NEAR_M - 0.1:
+            inst = place_on_surface(ctx, t.category, t.parts, dict(t.attributes), srf, furn.room)
+            if inst is not None and rect_gap(rect, *inst.position[:2]) < NEAR_M - 0.1:
                 return inst
     return None
 
 
-def _hidden_control(ctx: _Ctx, targets: list[Instance], hidden: SceneSpec) -> list[Instance]:
+def _hidden_control(
+    ctx: PlacementContext, targets: list[Instance], hidden: SceneSpec
+) -> list[Instance]:
     out = []
     for t in targets:
         h = hidden.instance(t.id)
@@ -283,7 +273,9 @@ def _hidden_control(ctx: _Ctx, targets: list[Instance], hidden: SceneSpec) -> li
         moved, where = None, "on"
         for srf in fur.support_surfaces(furn):  # plain view on its top (tables, desks, stands)
             if not math.isfinite(srf.clearance) and srf.z < 1.2:
-                moved = _try_surface(ctx, t.category, h.parts, dict(h.attributes), srf, furn.room)
+                moved = place_on_surface(
+                    ctx, t.category, h.parts, dict(h.attributes), srf, furn.room
+                )
                 if moved is not None:
                     break
         if moved is None:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from mani_skill.utils.registration import register_env
 
-from vista_mani.envs.episodes.gen import langobjectnav as lang_dataset
 from vista_mani.envs.episodes.language.descriptions import DescriptionError
+from vista_mani.envs.episodes.schema import LANGOBJECTNAV, parse_lang_split
 from vista_mani.envs.tasks.object_nav import VistaObjectNavEnv
 
 
@@ -35,11 +35,11 @@ class VistaLangObjectNavEnv(VistaObjectNavEnv):
     surface, at least ``min_target_pixels`` of its pixels in the final frame and an unoccluded ray to it.
     """
 
-    TASK = lang_dataset.TASK
+    TASK = LANGOBJECTNAV
 
     def __init__(self, *args, split: str = "appearance", **kwargs):
         if split != "mini":
-            lang_dataset.parse_split(split)  # clear error for a wrong split name
+            parse_lang_split(split)  # clear error for a wrong split name
         super().__init__(*args, split=split, **kwargs)
 
     def _episodes_for_reset(self, seed, options: dict) -> list[dict]:

@@ -13,9 +13,10 @@ from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils.registration import register_env
 
-from vista_mani.envs.actions import ACTIONS, MOVE_AHEAD, STOP, AgentPose, action_index, next_pose
+from vista_mani.envs.actions import ACTIONS, MOVE_AHEAD, STOP, AgentPose, action_index
 from vista_mani.envs.camera_agent import CAMERA_LINK, JOINTS, VistaCameraAgent
-from vista_mani.envs.episodes import io as episodes_mod
+from vista_mani.envs.episodes.io import EpisodeSet, load_split
+from vista_mani.envs.episodes.schema import OBJECTNAV, start_pose, validate_episode
 from vista_mani.envs.geometry import SceneGeometry, goal_field, min_target_pixels, scene_geometry
 from vista_mani.envs.oracle import FollowerGoal, ShortestPathFollower, follower_goal
 from vista_mani.envs.presets import Preset, get_preset
@@ -36,20 +37,11 @@ INFO_KEYS: tuple[str, ...] = (
     "agent_pose",
 )
 """Per-step ``info`` keys every navigation task reports (the runner relies on them)."""
+FLOAT_INFO_KEYS: tuple[str, ...] = ("agent_pose", "distance_to_goal", "horizontal_distance")
+"""The ``info`` keys given as float32 tensors."""
 
 
-def start_pose(episode: dict, preset: Preset) -> AgentPose:
-    """The episode's start on the floor; the horizon is the preset's (SPEC §3 presets differ in it)."""
-    pos = episode["initial_position"]
-    return AgentPose(
-        float(pos["x"]),
-        float(pos["y"]),
-        float(episode["initial_orientation"]) % 360.0,
-        preset.initial_horizon,
-    )
-
-
-class _EpisodeState:
+class ObjectNavState:
     """Per parallel-env bookkeeping: pose, goal fields, the stop flag."""
 
     def __init__(self, episode: dict, scene: SceneSpec, geom: SceneGeometry, preset: Preset):
@@ -57,7 +49,7 @@ class _EpisodeState:
         self.scene = scene
         self.geom = geom
         self.target_index = scene.instance_index(episode["target_instance_id"])
-        self.pose = start_pose(episode, preset)
+        self.pose = start_pose(episode, preset.initial_horizon)
         self.stopped = False
         self.action_success = True
         self.goal_field = goal_field(geom, self.target_index, preset.success_distance)
@@ -109,10 +101,27 @@ class VistaObjectNavEnv(BaseEnv):
     SUPPORTED_REWARD_MODES = ["sparse", "none"]
     agent: VistaCameraAgent
 
-    CAMERA_UID = "nav_cam"
-    TASK = "objectnav"
-    STATE_CLASS = _EpisodeState
+    TASK = OBJECTNAV
+    STATE_CLASS = ObjectNavState
     """Per-episode bookkeeping (goal fields, pose); task subclasses swap in their own."""
+    CAMERA_UID = "nav_cam"
+    CAMERA_NEAR = 0.05
+    CAMERA_FAR = 20.0
+    AMBIENT_LIGHT = (0.45, 0.45, 0.45)
+    DIRECTIONAL_LIGHTS: tuple[
+        tuple[tuple[float, float, float], tuple[float, float, float]], ...
+    ] = (
+        ((0.3, 0.5, -1.0), (1.6, 1.55, 1.45)),
+        ((-0.4, -0.2, -1.0), (0.6, 0.6, 0.65)),
+    )
+    """(direction, colour) of each directional light."""
+    CONSTRUCTION_SEED = 2022
+    """``BaseEnv.__init__`` builds a scene before the first ``reset()`` names an episode; the episode
+    it shows is drawn with this seed, so constructing an env is deterministic (the first real reset
+    replaces it)."""
+    PARALLEL_SEED_STRIDE = 7919
+    """Parallel env ``i`` draws its episode with ``seed + i * PARALLEL_SEED_STRIDE`` (a prime), so the
+    envs of one batched reset play different episodes for one seed."""
 
     def __init__(
         self,
@@ -134,11 +143,11 @@ class VistaObjectNavEnv(BaseEnv):
         self._episode_set = (
             None
             if episodes is None
-            else episodes_mod.EpisodeSet(split, self.TASK, list(episodes), "custom", "<kwargs>")
+            else EpisodeSet(split, self.TASK, list(episodes), "custom", "<kwargs>")
         )
         self._pending: list[dict] | None = None
         self._loaded_scene_ids: list[str] | None = None
-        self._states: list[_EpisodeState] = []
+        self._states: list[ObjectNavState] = []
         self._frame: dict[str, torch.Tensor] | None = None
         self._seg_luts: list[torch.Tensor] = []
         self._intrinsics: torch.Tensor | None = None
@@ -162,47 +171,7 @@ class VistaObjectNavEnv(BaseEnv):
                 else gym.spaces.MultiDiscrete([len(ACTIONS)] * self.num_envs)
             )
 
-    # ----------------------------------------------------------------- episodes
-    @property
-    def episode_set(self) -> episodes_mod.EpisodeSet:
-        if self._episode_set is None:
-            self._episode_set = episodes_mod.load_split(self.split, task=self.TASK)
-        return self._episode_set
-
-    def _episodes_for_reset(self, seed, options: dict) -> list[dict]:
-        ep = options.get("episode")
-        if ep is not None:
-            eps = list(ep) if isinstance(ep, (list, tuple)) else [ep]
-        else:
-            seeds = list(seed) if np.iterable(seed) else [seed] * self.num_envs
-            eps = []
-            for i, s in enumerate(seeds[: self.num_envs]):
-                rng = np.random.default_rng(None if s is None else int(s) + 7919 * i)
-                eps.append(
-                    self.episode_set.episodes[int(rng.integers(len(self.episode_set.episodes)))]
-                )
-        if len(eps) != self.num_envs:
-            raise ValueError(
-                f"reset: options['episode'] has {len(eps)} episodes for {self.num_envs} envs"
-            )
-        for e in eps:
-            episodes_mod.validate_episode(e)
-        return eps
-
-    def reset(self, seed=None, options=None):
-        options = dict(options or {})
-        self._pending = self._episodes_for_reset(seed, options)
-        scene_ids = [e["scene"] for e in self._pending]
-        if scene_ids != self._loaded_scene_ids:
-            options["reconfigure"] = True
-        options.pop("episode", None)
-        if seed is not None and not np.iterable(seed):
-            gym.Env.reset(
-                self, seed=int(seed)
-            )  # seeds self.np_random, as gymnasium's contract expects
-        return super().reset(seed=seed, options=options)
-
-    # ------------------------------------------------------------ lifecycle
+    # ------------------------------------------------------------ sensors
     @property
     def _default_sensor_configs(self):
         p = self.preset
@@ -213,8 +182,8 @@ class VistaObjectNavEnv(BaseEnv):
                 width=p.width,
                 height=p.height,
                 fov=math.radians(p.vfov_deg),
-                near=0.05,
-                far=20.0,
+                near=self.CAMERA_NEAR,
+                far=self.CAMERA_FAR,
                 mount=self.agent.robot.links_map[CAMERA_LINK],
                 shader_pack="minimal",
             )
@@ -224,25 +193,67 @@ class VistaObjectNavEnv(BaseEnv):
     def _default_human_render_camera_configs(self):
         return []
 
+    # ------------------------------------------------------------ episodes
+    @property
+    def episode_set(self) -> EpisodeSet:
+        if self._episode_set is None:
+            self._episode_set = load_split(self.split, task=self.TASK)
+        return self._episode_set
+
+    def _episodes_for_reset(self, seed, options: dict) -> list[dict]:
+        ep = options.get("episode")
+        if ep is not None:
+            eps = list(ep) if isinstance(ep, (list, tuple)) else [ep]
+        else:
+            seeds = list(seed) if np.iterable(seed) else [seed] * self.num_envs
+            eps = []
+            for i, env_seed in enumerate(seeds[: self.num_envs]):
+                rng = np.random.default_rng(
+                    None if env_seed is None else int(env_seed) + self.PARALLEL_SEED_STRIDE * i
+                )
+                eps.append(
+                    self.episode_set.episodes[int(rng.integers(len(self.episode_set.episodes)))]
+                )
+        if len(eps) != self.num_envs:
+            raise ValueError(
+                f"reset: options['episode'] has {len(eps)} episodes for {self.num_envs} envs"
+            )
+        for e in eps:
+            validate_episode(e)
+        return eps
+
+    def reset(self, seed=None, options=None):
+        options = dict(options or {})
+        self._pending = self._episodes_for_reset(seed, options)
+        scene_ids = [e["scene"] for e in self._pending]
+        if scene_ids != self._loaded_scene_ids:
+            options["reconfigure"] = True
+        options.pop("episode", None)
+        if seed is not None and not np.iterable(seed):
+            # seeds self.np_random, as gymnasium's contract expects
+            gym.Env.reset(self, seed=int(seed))
+        return super().reset(seed=seed, options=options)
+
+    # ------------------------------------------------------------ lifecycle
     def _load_agent(self, options: dict):
         super()._load_agent(options, sapien.Pose())
 
     def _load_scene(self, options: dict):
         if self._pending is None:  # BaseEnv.__init__ resets before our reset() ran
-            self._pending = self._episodes_for_reset(2022, {})
+            self._pending = self._episodes_for_reset(self.CONSTRUCTION_SEED, {})
         self._scenes = [get_scene(e["scene"]) for e in self._pending]
         self._seg_luts = build_scene_actors(self.scene, self._scenes)
         self._intrinsics = None
         self._loaded_scene_ids = [e["scene"] for e in self._pending]
 
     def _load_lighting(self, options: dict):
-        self.scene.set_ambient_light([0.45, 0.45, 0.45])
-        self.scene.add_directional_light([0.3, 0.5, -1.0], [1.6, 1.55, 1.45])
-        self.scene.add_directional_light([-0.4, -0.2, -1.0], [0.6, 0.6, 0.65])
+        self.scene.set_ambient_light(list(self.AMBIENT_LIGHT))
+        for direction, color in self.DIRECTIONAL_LIGHTS:
+            self.scene.add_directional_light(list(direction), list(color))
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         if self._pending is None:
-            self._pending = self._episodes_for_reset(2022, {})
+            self._pending = self._episodes_for_reset(self.CONSTRUCTION_SEED, {})
         states = []
         for i, ep in enumerate(self._pending):
             scene = self._scenes[i]
@@ -298,14 +309,11 @@ class VistaObjectNavEnv(BaseEnv):
         if not self.discrete:
             return super()._step_action(action)
         acts = self._parse_actions(action)
-        p = self.preset
         for s, a in zip(self._states, acts, strict=False):
             if s.stopped:
                 s.action_success = False
                 continue
-            new = next_pose(
-                s.pose, a, step_size=p.step_size, rotate_deg=p.rotate_deg, look_deg=p.look_deg
-            )
+            new = self.preset.next_pose(s.pose, a)
             if a == MOVE_AHEAD:
                 ok = s.geom.move_allowed(s.pose.x, s.pose.y, new.x, new.y)
                 s.action_success = ok
@@ -326,7 +334,9 @@ class VistaObjectNavEnv(BaseEnv):
         return obs, reward, terminated, truncated, info
 
     # ---------------------------------------------------------------- evaluate
-    def _render_frame(self) -> dict[str, torch.Tensor]:
+    def render_frame(self) -> dict[str, torch.Tensor]:
+        """The camera's frame now, per parallel env: ``rgb``, ``depth`` (m), ``segmentation``
+        (instance index + 1, 0 = background) and ``intrinsics``."""
         data = self._get_obs_sensor_data()[self.CAMERA_UID]
         if self._intrinsics is None:  # fixed per reconfiguration
             self._intrinsics = self.get_sensor_params()[self.CAMERA_UID]["intrinsic_cv"].float()
@@ -346,8 +356,7 @@ class VistaObjectNavEnv(BaseEnv):
         }
 
     def evaluate(self) -> dict[str, Any]:
-        self._frame = self._render_frame()
-        n = self.num_envs
+        self._frame = self.render_frame()
         out = {k: [] for k in INFO_KEYS}
         for i, s in enumerate(self._states):
             pixels = int((self._frame["segmentation"][i] == s.target_index + 1).sum().item())
@@ -365,15 +374,16 @@ class VistaObjectNavEnv(BaseEnv):
             out["target_pixels"].append(pixels)
             out["target_in_view"].append(in_view)
             out["agent_pose"].append(s.pose.as_list())
-        dev = self.device
-        info = {k: torch.tensor(v, device=dev) for k, v in out.items()}
-        info["agent_pose"] = info["agent_pose"].float()
-        info["distance_to_goal"] = info["distance_to_goal"].float()
-        info["horizontal_distance"] = info["horizontal_distance"].float()
-        assert info["success"].shape[0] == n
+        return self._info_tensors(out)
+
+    def _info_tensors(self, out: dict[str, list]) -> dict[str, torch.Tensor]:
+        """Per-env ``info`` lists as tensors on the env's device (:data:`FLOAT_INFO_KEYS` as float32)."""
+        info = {k: torch.tensor(v, device=self.device) for k, v in out.items()}
+        for k in FLOAT_INFO_KEYS:
+            info[k] = info[k].float()
         return info
 
-    def _eye(self, s: _EpisodeState) -> np.ndarray:
+    def _eye(self, s: ObjectNavState) -> np.ndarray:
         return np.array([s.pose.x, s.pose.y, self.preset.camera_height])
 
     # -------------------------------------------------------------- observe
@@ -432,6 +442,18 @@ class VistaObjectNavEnv(BaseEnv):
     @property
     def current_episodes(self) -> list[dict]:
         return [s.episode for s in self._states]
+
+    @property
+    def episode_states(self) -> list[ObjectNavState]:
+        """Each parallel env's episode bookkeeping (privileged: true pose, scene, geometry)."""
+        return self._states
+
+    def teleport(self, poses: list[AgentPose]) -> None:
+        """Put each parallel env's agent at ``poses`` (privileged, for data generators and tests; not
+        a step: no action is taken and no step is counted)."""
+        for s, pose in zip(self._states, poses, strict=True):
+            s.pose = pose
+        self._teleport()
 
     @property
     def joint_names(self) -> tuple[str, ...]:

@@ -10,14 +10,20 @@ import torch
 from mani_skill.utils.registration import register_env
 
 from vista_mani.envs.actions import STOP
-from vista_mani.envs.episodes.gen import r2r as r2r_dataset
+from vista_mani.envs.episodes.schema import (
+    R2R,
+    R2R_SUCCESS_DISTANCE,
+    start_pose,
+    validate_r2r_episode,
+)
 from vista_mani.envs.geometry import SceneGeometry
 from vista_mani.envs.presets import Preset
+from vista_mani.envs.r2r_goal import goal_geometry, oracle_action
 from vista_mani.envs.scenes.spec import SceneSpec
-from vista_mani.envs.tasks.object_nav import INFO_KEYS, VistaObjectNavEnv, start_pose
+from vista_mani.envs.tasks.object_nav import INFO_KEYS, VistaObjectNavEnv
 
 
-class _R2RState:
+class R2RState:
     """Per parallel-env bookkeeping for an R2R episode: pose, the goal geometry, the stop flag."""
 
     target_index = -1  # no target instance
@@ -26,10 +32,10 @@ class _R2RState:
         self.episode = episode
         self.scene = scene
         self.geom = geom
-        self.pose = start_pose(episode, preset)
+        self.pose = start_pose(episode, preset.initial_horizon)
         self.stopped = False
         self.action_success = True
-        self.goal = r2r_dataset.goal_geometry(geom, episode)
+        self.goal = goal_geometry(geom, episode)
         self.goal_position = np.array(episode["goal_position"], dtype=float)
 
     def distance_to_goal(self) -> float:
@@ -71,8 +77,8 @@ class VistaR2REnv(VistaObjectNavEnv):
     ``target_in_view`` are False and ``target_pixels`` 0.
     """
 
-    TASK = "r2r"
-    STATE_CLASS = _R2RState
+    TASK = R2R
+    STATE_CLASS = R2RState
 
     def __init__(self, *args, split: str = "val_unseen", **kwargs):
         super().__init__(*args, split=split, **kwargs)
@@ -80,30 +86,26 @@ class VistaR2REnv(VistaObjectNavEnv):
     def _episodes_for_reset(self, seed, options: dict) -> list[dict]:
         eps = super()._episodes_for_reset(seed, options)
         for e in eps:
-            r2r_dataset.validate_r2r_episode(e)
+            validate_r2r_episode(e)
         return eps
 
     def evaluate(self) -> dict[str, Any]:
-        self._frame = self._render_frame()
+        self._frame = self.render_frame()
         out: dict[str, list] = {k: [] for k in INFO_KEYS}
         for s in self._states:
-            d = s.distance_to_goal()
-            success = s.stopped and d < r2r_dataset.SUCCESS_DISTANCE
+            distance = s.distance_to_goal()
+            success = s.stopped and distance < R2R_SUCCESS_DISTANCE
             out["success"].append(success)
             out["fail"].append(s.stopped and not success)
             out["stopped"].append(s.stopped)
             out["action_success"].append(s.action_success)
-            out["distance_to_goal"].append(d)
+            out["distance_to_goal"].append(distance)
             out["horizontal_distance"].append(s.floor_distance())
             out["target_visible"].append(False)
             out["target_pixels"].append(0)
             out["target_in_view"].append(False)
             out["agent_pose"].append(s.pose.as_list())
-        dev = self.device
-        info = {k: torch.tensor(v, device=dev) for k, v in out.items()}
-        for k in ("agent_pose", "distance_to_goal", "horizontal_distance"):
-            info[k] = info[k].float()
-        return info
+        return self._info_tensors(out)
 
     def get_obs(self, info: dict | None = None, unflattened: bool = False):
         obs = super().get_obs(info, unflattened)
@@ -118,7 +120,7 @@ class VistaR2REnv(VistaObjectNavEnv):
             if s.stopped:
                 acts.append(STOP)
                 continue
-            acts.append(r2r_dataset.oracle_action(s.geom, fol, s.goal, s.pose))
+            acts.append(oracle_action(s.geom, fol, s.goal, s.pose))
         return acts
 
     @property

@@ -21,10 +21,20 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from vista_mani.envs.scenes.splits import LANG_SPLITS
+from vista_mani.eval.pages.models import replay_command
+from vista_mani.eval.pages.runs import PageAgent, check_only, evaluate_run, read_summary
+from vista_mani.eval.pages.tables import (
+    format_ci,
+    format_percent,
+    markdown_table,
+    not_run_row,
+    table_header,
+    table_row,
+)
+from vista_mani.eval.results import atomic_write_text
 from vista_mani.paths import model_file
 
 #: SPEC §5: RoboTHOR (SPL, SR) in percent, as published in the seed paper.
@@ -46,25 +56,30 @@ LEARNED_THRESHOLD = "0.9"
 threshold) / 0.8 / 0.9 (runs/tune_learned_thr*)."""
 
 
-@dataclass(frozen=True)
-class Baseline:
-    slug: str
-    label: str
-    agent: str
-    options: dict[str, str] = field(default_factory=dict)
-    needs: str | None = None  # which --*-path option it needs, if any
-
-
-def baselines(clip_path: str | None, owl_path: str | None) -> list[Baseline]:
+def baselines(clip_path: str | None, owl_path: str | None) -> list[PageAgent]:
     out = [
-        Baseline("cow_gt", "CoW + ground-truth mask [privileged upper bound]", "cow", {"localizer": "gt"}),
-        Baseline("cow_gt_commonsense", "CoW + ground-truth mask + commonsense [privileged]", "cow",
-                 {"localizer": "gt", "commonsense": "true"}),
-        Baseline("cow_learned", "CoW + learned localizer (threshold 0.9)", "cow",
-                 {"localizer": "learned", "threshold": LEARNED_THRESHOLD}),
-        Baseline("cow_learned_commonsense", "CoW + learned localizer + commonsense (ESC-style)", "cow",
-                 {"localizer": "learned", "threshold": LEARNED_THRESHOLD, "commonsense": "true"}),
-    ]  # fmt: skip
+        PageAgent(
+            "cow_gt", "CoW + ground-truth mask [privileged upper bound]", "cow", {"localizer": "gt"}
+        ),
+        PageAgent(
+            "cow_gt_commonsense",
+            "CoW + ground-truth mask + commonsense [privileged]",
+            "cow",
+            {"localizer": "gt", "commonsense": "true"},
+        ),
+        PageAgent(
+            "cow_learned",
+            "CoW + learned localizer (threshold 0.9)",
+            "cow",
+            {"localizer": "learned", "threshold": LEARNED_THRESHOLD},
+        ),
+        PageAgent(
+            "cow_learned_commonsense",
+            "CoW + learned localizer + commonsense (ESC-style)",
+            "cow",
+            {"localizer": "learned", "threshold": LEARNED_THRESHOLD, "commonsense": "true"},
+        ),
+    ]
     for slug, label, loc, path, opt in (
         ("cow_clip_ref", "CoW + CLIP-Ref", "clip_ref", clip_path, "--clip-path"),
         ("cow_clip_patch", "CoW + CLIP-Patch", "clip_patch", clip_path, "--clip-path"),
@@ -74,8 +89,8 @@ def baselines(clip_path: str | None, owl_path: str | None) -> list[Baseline]:
         opts = {"localizer": loc}
         if path:
             opts["localizer_path"] = path
-        out.append(Baseline(slug, label, "cow", opts, None if path else opt))
-    out.append(Baseline("random", "random", "random", {}))
+        out.append(PageAgent(slug, label, "cow", opts, None if path else opt))
+    out.append(PageAgent("random", "random", "random", {}))
     return out
 
 
@@ -85,46 +100,25 @@ def _splits(on_n: int, lang_n: int) -> list[tuple[str, str, int]]:
     return out
 
 
-def run_all(runs: Path, bls: list[Baseline], on_n: int, lang_n: int, workers: int) -> None:
-    from vista_mani.eval.run.runner import EvalConfig, evaluate
-
+def run_all(runs: Path, bls: list[PageAgent], on_n: int, lang_n: int, workers: int) -> None:
     for b in bls:
         if b.needs:
             continue
         for env_id, split, n in _splits(on_n, lang_n):
-            if n <= 0:
-                continue
-            out = runs / b.slug / split
-            print(
-                f"[results] {b.slug} on {env_id} {split} ({n} episodes) -> {out}", file=sys.stderr
-            )
-            evaluate(
-                EvalConfig(out=out, env_id=env_id, split=split, agent=b.agent,
-                           agent_options=dict(b.options), episodes=n, workers=workers, resume=True,
-                           progress=True)
-            )  # fmt: skip
+            if n > 0:
+                evaluate_run(runs, b, env_id, split, n, workers)
 
 
-def _summary(runs: Path, b: Baseline, split: str) -> dict | None:
-    p = runs / b.slug / split / "summary.json"
-    return json.loads(p.read_text()) if p.exists() else None
+FAIL_MODES = ("exploration", "planning", "vision")
 
 
-def format_ci(m: dict | None, scale: float = 100.0, digits: int = 1) -> str:
-    """'mean [lo, hi]' of a summary entry ({"mean", "ci95"}) times ``scale``; '-' without a mean."""
-    if not m or m.get("mean") is None:
-        return "-"
-    lo, hi = m.get("ci95") or (None, None)
-    s = f"{scale * m['mean']:.{digits}f}"
-    if lo is not None:
-        s += f" [{scale * lo:.{digits}f}, {scale * hi:.{digits}f}]"
-    return s
-
-
-def build_markdown(runs: Path, bls: list[Baseline], on_n: int, lang_n: int) -> str:
-    splits = _splits(on_n, lang_n)
-    L = ["# Baseline results", ""]
-    L += [
+def build_markdown(runs: Path, bls: list[PageAgent], on_n: int, lang_n: int) -> str:
+    lang_splits = [split for _, split, _ in _splits(on_n, lang_n)[1:]]
+    ran = [b for b in bls if not b.needs]
+    not_run = [b for b in bls if b.needs]
+    val = {b.slug: read_summary(runs, b, "val") for b in ran}
+    lines = ["# Baseline results", ""]
+    lines += [
         "Generated by `vista-mani results baselines` from the run directories under "
         f"`{runs}` (each `summary.json` next to its `episodes.jsonl`). SR and SPL in percent with 95 % "
         "bootstrap confidence intervals; `n` = episodes. Preset `cow` (224x224, 90 deg FOV, 250 steps). "
@@ -136,29 +130,28 @@ def build_markdown(runs: Path, bls: list[Baseline], on_n: int, lang_n: int) -> s
         "",
         "## Val ObjectNav (`VistaObjectNav-v1`, split `val`)",
         "",
-        "| agent | n | SR | SPL | exploration fail | planning fail | vision fail |",
-        "|---|---|---|---|---|---|---|",
     ]
-    not_run = []
-    for b in bls:
-        if b.needs:
-            not_run.append(b)
+    lines += table_header(["agent", "n", "SR", "SPL", *(f"{mode} fail" for mode in FAIL_MODES)])
+    for b in ran:
+        summary = val[b.slug]
+        if summary is None:
+            lines.append(not_run_row(b.label, 4))
             continue
-        s = _summary(runs, b, "val")
-        if s is None:
-            L.append(f"| {b.label} | - | not run yet | | | | |")
-            continue
-        ft = s.get("failure_taxonomy", {})
-        L.append(
-            f"| {b.label} | {s['episodes']} | {format_ci(s['metrics']['success'])} | "
-            f"{format_ci(s['metrics']['spl'])} | "
-            + " | ".join(
-                f"{100 * ft.get(k, {}).get('fraction', 0):.1f}"
-                for k in ("exploration", "planning", "vision")
-            )  # fmt: skip
-            + " |"
+        taxonomy = summary.get("failure_taxonomy", {})
+        fails = [f"{100 * taxonomy.get(k, {}).get('fraction', 0):.1f}" for k in FAIL_MODES]
+        metrics = summary["metrics"]
+        lines.append(
+            table_row(
+                [
+                    b.label,
+                    summary["episodes"],
+                    format_ci(metrics["success"]),
+                    format_ci(metrics["spl"]),
+                    *fails,
+                ]
+            )
         )
-    L += [
+    lines += [
         "",
         "Failure taxonomy (CoWs): exploration = timed out without ever seeing the target (in the "
         "runner's records: the target never reached the pixel threshold in view); planning = timed "
@@ -166,64 +159,60 @@ def build_markdown(runs: Path, bls: list[Baseline], on_n: int, lang_n: int) -> s
         "",
     ]
     if not_run:
-        L += ["Not run here:", ""]
-        L += [
+        lines += ["Not run here:", ""]
+        lines += [
             f"- {b.label}: needs a local checkpoint (`{b.needs} DIR`, passed to the agent as "
             "`--agent-opt localizer_path=DIR`); no weights can be downloaded on this machine. The code "
             "path is tested on a tiny random model (`tests/test_clip_localizers.py`)."
             for b in not_run
         ]
-        L += [""]
-    L += ["## Pasture-style splits (`VistaLangObjectNav-v1`), SR / SPL", ""]
-    ran = [b for b in bls if not b.needs]
-    L += ["| agent | " + " | ".join(s for _, s, _ in splits[1:]) + " |"]
-    L += ["|---|" + "---|" * (len(splits) - 1)]
+        lines += [""]
+    lines += ["## Pasture-style splits (`VistaLangObjectNav-v1`), SR / SPL", ""]
+    lines += table_header(["agent", *lang_splits])
     for b in ran:
-        cells = []
-        for _, split, _ in splits[1:]:
-            s = _summary(runs, b, split)
+        cells = [b.label]
+        for split in lang_splits:
+            summary = read_summary(runs, b, split)
             cells.append(
                 "-"
-                if s is None
-                else f"{100 * s['metrics']['success']['mean']:.1f} / "
-                f"{100 * s['metrics']['spl']['mean']:.1f} (n={s['episodes']})"
+                if summary is None
+                else f"{format_percent(summary['metrics']['success']['mean'])} / "
+                f"{format_percent(summary['metrics']['spl']['mean'])} (n={summary['episodes']})"
             )
-        L.append(f"| {b.label} | " + " | ".join(cells) + " |")
-    L += [""]
-    # per category on ObjectNav
-    L += ["## Val ObjectNav per category (SR %)", ""]
-    cats = sorted(
-        {c for b in ran for c in ((_summary(runs, b, "val") or {}).get("per_category") or {})}
-    )
+        lines.append(table_row(cells))
+    lines += [""]
+    lines += ["## Val ObjectNav per category (SR %)", ""]
+    per_category = {slug: (s or {}).get("per_category") or {} for slug, s in val.items()}
+    cats = sorted({c for by_cat in per_category.values() for c in by_cat})
     if cats:
-        L += ["| category | " + " | ".join(b.slug for b in ran) + " |"]
-        L += ["|---|" + "---|" * len(ran)]
+        rows = []
         for c in cats:
-            row = []
+            row = [c]
             for b in ran:
-                pc = ((_summary(runs, b, "val") or {}).get("per_category") or {}).get(c)
+                entry = per_category[b.slug].get(c)
                 row.append(
                     "-"
-                    if not pc
-                    else f"{100 * pc['metrics']['success']['mean']:.0f} (n={pc['episodes']})"
+                    if not entry
+                    else f"{format_percent(entry['metrics']['success']['mean'], 0)} "
+                    f"(n={entry['episodes']})"
                 )
-            L.append(f"| {c} | " + " | ".join(row) + " |")  # fmt: skip
-        L += [""]
-    L += _learned_card()
-    L += [
+            rows.append(row)
+        lines += markdown_table(["category", *(b.slug for b in ran)], rows) + [""]
+    lines += _learned_card()
+    lines += [
         "## Published numbers (seed paper, RoboTHOR; other simulator, not comparable one to one)",
         "",
-        "| method | SPL | SR |",
-        "|---|---|---|",
     ]
-    L += [f"| {k} | {v[0]} | {v[1]} |" for k, v in PUBLISHED_ROBOTHOR.items()]
-    L += [
+    lines += markdown_table(
+        ["method", "SPL", "SR"], ([k, *v] for k, v in PUBLISHED_ROBOTHOR.items())
+    )
+    lines += [
         "",
         "These come from AI2-THOR's RoboTHOR scenes with real CLIP / OWL-ViT / GLIP weights; ours from "
         "procedural ManiSkill apartments with the localizers available offline here.",
         "",
     ]
-    return "\n".join(L)
+    return "\n".join(lines)
 
 
 def _learned_card() -> list[str]:
@@ -233,7 +222,7 @@ def _learned_card() -> list[str]:
         return []
     card = json.loads(card_path.read_text())
     val = card.get("val") or {}
-    L = [
+    lines = [
         "## The learned localizer (mask quality on val frames)",
         "",
         f"From its model card (`vista_mani/data/models/localizer_learned.json`): {card.get('parameters')} "
@@ -241,24 +230,28 @@ def _learned_card() -> list[str]:
         f"({card.get('stop')}), threshold {card.get('threshold')} tuned on held-out TRAIN apartments; "
         f"{val.get('frames', '?')} frames of the 15 val apartments (`vista-mani results localizer`).",
         "",
-        "| query | n | IoU |",
-        "|---|---|---|",
     ]
-    for k in ("category", "furniture", "description", "uncommon"):
-        if k in val:
-            L.append(f"| {k} | {val[k]['n']} | {val[k]['iou']:.3f} |")
+    lines += markdown_table(
+        ["query", "n", "IoU"],
+        (
+            [k, val[k]["n"], f"{val[k]['iou']:.3f}"]
+            for k in ("category", "furniture", "description", "uncommon")
+            if k in val
+        ),
+    )
     if "mean_iou" in val:
-        L.append(
+        lines.append(
             f"| all positives | | {val['mean_iou']:.3f} (pixel F1 {val.get('pixel_f1', 0):.3f}) |"
         )
     neg = val.get("negative")
     if neg:
-        L += ["", f"Absent-object queries that still mark >= 10 pixels: {100 * neg['fpr']:.1f} % "
-              f"(n = {neg['n']})."]  # fmt: skip
+        lines += [
+            "",
+            f"Absent-object queries that still mark >= 10 pixels: {100 * neg['fpr']:.1f} % "
+            f"(n = {neg['n']}).",
+        ]
     if card.get("train_config"):
-        from vista_mani.eval.pages.models import replay_command
-
-        L += [
+        lines += [
             "",
             "Reproduce the shipped weights (`vista-mani data localizer` first; training is "
             "deterministic for a seed and thread count, and this command replays the time-limited "
@@ -266,7 +259,7 @@ def _learned_card() -> list[str]:
             "",
             f"    {replay_command('localizer', card)}",
         ]
-    return L + [""]
+    return lines + [""]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -288,22 +281,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def cli(args: argparse.Namespace) -> int:
+    """``vista-mani results baselines``."""
     runs = Path(args.runs)
     bls = baselines(args.clip_path, args.owl_path)
-    if args.only:
-        known = {b.slug for b in bls}
-        bad = [s for s in args.only if s not in known]
-        if bad:
-            raise SystemExit(f"--only: unknown agent slug(s) {bad}; known: {sorted(known)}")
+    check_only(args.only, {b.slug for b in bls})
     if not args.report_only:
         todo = [b for b in bls if not args.only or b.slug in args.only]
         run_all(runs, todo, args.objectnav_episodes, args.lang_episodes, args.workers)
     md = build_markdown(runs, bls, args.objectnav_episodes, args.lang_episodes)
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(md)
-    tmp.replace(out)
+    atomic_write_text(out, md)
     print(md)
     print(f"wrote {out}", file=sys.stderr)
     return 0

@@ -16,6 +16,7 @@ from typing import Any
 
 from vista_mani.eval import results as R
 from vista_mani.eval import stats
+from vista_mani.eval.pages.tables import format_number
 
 MAIN_METRICS: tuple[str, ...] = ("success", "spl", "soft_spl", "distance_to_goal")
 
@@ -85,7 +86,7 @@ def build_report(run_dirs: Sequence[str | os.PathLike], title: str = "vista-mani
                     continue
                 m = entry.get("metrics", {})
                 sr, sp = m.get("success", {}).get("mean"), m.get("spl", {}).get("mean")
-                row[label] = f"{_fmt(sr)} / {_fmt(sp)} (n={entry.get('episodes')})"
+                row[label] = f"{_mean(sr)} / {_mean(sp)} (n={entry.get('episodes')})"
             rows.append(row)
         lines.append(stats.format_table(rows, ["category", *labels]))
     else:
@@ -138,8 +139,8 @@ def build_report(run_dirs: Sequence[str | os.PathLike], title: str = "vista-mani
     return "\n".join(lines)
 
 
-def _fmt(v: Any) -> str:
-    return "n/a" if v is None else f"{float(v):.3f}"
+def _mean(v: float | None) -> str:
+    return format_number(v, 3, missing="n/a")
 
 
 def write_report(

@@ -50,8 +50,12 @@ class RulesReasoner(Reasoner):
         self.verify_ratio = float(verify_ratio)
 
     def describe(self) -> dict:
-        return {"backend": self.name, **self.w, "temperature": self.temperature,
-                "verify_ratio": self.verify_ratio}  # fmt: skip
+        return {
+            "backend": self.name,
+            **self.w,
+            "temperature": self.temperature,
+            "verify_ratio": self.verify_ratio,
+        }
 
     def verified(self, c) -> bool:
         """Stage 2: does the text localizer's evidence corroborate this direction's attention?"""

@@ -4,18 +4,19 @@ Seven splits as in CoWs' Pasture (SPEC §3), each 15 val scenes x 12 targets x 2
 ``uncommon``, ``appearance``, ``spatial``, ``appearance_distractors``, ``spatial_distractors``, ``hidden``
 and ``hidden_control``; the same seven on the 60 train scenes as ``train_<split>`` (1,440 each), and
 ``mini`` (the first 2 episodes of each val split). Scenes are the base apartments (``appearance``,
-``spatial``) or their variants (:mod:`.lang_scenes`).
+``spatial``) or their variants (:mod:`vista_mani.envs.scenes.variants`).
 
 Every episode carries three descriptions (``descriptions``, the first also as ``description``) and their
-clauses (``description_clauses``); each one is checked by :func:`.descriptions.check_description` (the
+clauses (``description_clauses``); each one is checked by
+:func:`~vista_mani.envs.episodes.language.descriptions.check_description` (the
 text parses back to its clauses, which pick out exactly the target instance in the episode's scene)
 before it is written, and :func:`check_episode` re-runs that check, so a test can run it on every
 episode. Starts are checked with the privileged follower exactly as for ObjectNav
-(:func:`.dataset_gen.sample_starts`).
+(:func:`.common.sample_starts`).
 
 Choices: ``appearance`` always names the colour, the size with probability 1/2. ``spatial`` names the
 support ("on the desk" / "on the floor") and the nearest other object or furniture within
-:data:`~.descriptions.NEAR_M` ("next to the laptop"), or the room when nothing is near. With distractors,
+:data:`~vista_mani.envs.episodes.language.descriptions.NEAR_M` ("next to the laptop"), or the room when nothing is near. With distractors,
 the generator takes the first of a seeded order of clause sets that is unique in the scene (a target for
 which none is unique is left out and counted, in targets, as ``not_unique``; the scene's 24 episodes are
 then shared by its other targets). ``hidden`` says where the object hides
@@ -27,7 +28,6 @@ remaining targets of the scene get the 24 episodes between them.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import sys
@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vista_mani.envs.episodes.gen.objectnav import (
+from vista_mani.envs.episodes.gen.common import (
     checking_tools,
     map_scenes,
     merge_rejections,
@@ -46,26 +46,33 @@ from vista_mani.envs.episodes.gen.objectnav import (
 from vista_mani.envs.episodes.io import (
     data_root,
     load_split,
-    validate_episode,
+    verify_splits,
     write_manifest,
     write_split,
 )
 from vista_mani.envs.episodes.language.descriptions import (
+    NEAR_M,
     DescriptionError,
-    _rect_gap,
-    _shapes,
     check_description,
     normalize_clauses,
+    rect_gap,
     referents,
     render,
+    scene_shapes,
+)
+from vista_mani.envs.episodes.schema import (
+    DESCRIPTIONS_PER_EPISODE,
+    LANGOBJECTNAV,
+    parse_lang_split,
+    validate_episode,
 )
 from vista_mani.envs.scenes import splits
+from vista_mani.envs.scenes.assets.uncommon import UNCOMMON_DESCRIPTIONS
 from vista_mani.envs.scenes.catalog import get_scene
 from vista_mani.envs.scenes.spec import TARGET_CATEGORIES, Instance, SceneSpec
 from vista_mani.envs.scenes.splits import LANG_SPLITS
 from vista_mani.envs.scenes.variants import hidden_targets, variant_id
 
-TASK = "langobjectnav"
 GENERATOR_VERSION = 1
 SCENE_VARIANT: dict[str, str | None] = {
     "uncommon": "uncommon",
@@ -77,18 +84,7 @@ SCENE_VARIANT: dict[str, str | None] = {
     "hidden_control": "hidden_control",
 }
 EPISODES_PER_SCENE = 24
-EPISODES_PER_TARGET = 2
-N_DESCRIPTIONS = 3
 MINI_PER_SPLIT = 2
-ALL_SPLITS: tuple[str, ...] = LANG_SPLITS + tuple(f"train_{s}" for s in LANG_SPLITS) + ("mini",)
-
-
-def parse_split(split: str) -> tuple[str, str]:
-    """``"train_hidden" -> ("train", "hidden")``, ``"hidden" -> ("val", "hidden")``."""
-    scene_split, kind = ("train", split[6:]) if split.startswith("train_") else ("val", split)
-    if kind not in LANG_SPLITS:
-        raise ValueError(f"split {split!r}: not a {TASK} split (known: {', '.join(ALL_SPLITS)})")
-    return scene_split, kind
 
 
 # ----------------------------------------------------------------------------- clauses
@@ -106,11 +102,9 @@ def _landmark(scene: SceneSpec, t: Instance, shapes) -> str | None:
         c = sh.inst.category
         if sh.inst.id == t.id or c == t.category or c == sup_cat:
             continue
-        d = _rect_gap(sh.rect, me.rect.cx, me.rect.cy)
-        if d < best_d:
-            best, best_d = c, d
-    from vista_mani.envs.episodes.language.descriptions import NEAR_M
-
+        gap = rect_gap(sh.rect, me.rect.cx, me.rect.cy)
+        if gap < best_d:
+            best, best_d = c, gap
     return best if best_d < NEAR_M - 0.05 else None
 
 
@@ -123,7 +117,7 @@ def target_clauses(
     kind: str, scene: SceneSpec, t: Instance, rng: np.random.Generator
 ) -> dict | None:
     """The clauses that describe ``t`` for split ``kind``, or None when no unique description exists."""
-    shapes = _shapes(scene)
+    shapes = scene_shapes(scene)
     base = {"category": t.category, "color": None, "size": None, "relations": []}
     if kind in ("appearance", "appearance_distractors"):
         base["color"] = t.attributes["color"]
@@ -166,8 +160,6 @@ def target_clauses(
 
 def uncommon_descriptions(t: Instance) -> list[tuple[str, dict]]:
     """The three template descriptions of an uncommon object, each with its clauses."""
-    from vista_mani.envs.scenes.assets.uncommon import UNCOMMON_DESCRIPTIONS
-
     out = []
     for tpl in UNCOMMON_DESCRIPTIONS[t.category]:
         color = t.attributes["color"] if "{color}" in tpl else None
@@ -180,12 +172,12 @@ def three_texts(clauses: dict, rng: np.random.Generator) -> list[str]:
     """Three renderings of ``clauses``, distinct where the grammar allows it."""
     texts: list[str] = []
     for _ in range(30):
-        t = render(clauses, rng)
-        if t not in texts:
-            texts.append(t)
-        if len(texts) == N_DESCRIPTIONS:
+        text = render(clauses, rng)
+        if text not in texts:
+            texts.append(text)
+        if len(texts) == DESCRIPTIONS_PER_EPISODE:
             break
-    while len(texts) < N_DESCRIPTIONS:
+    while len(texts) < DESCRIPTIONS_PER_EPISODE:
         texts.append(texts[len(texts) % max(1, len(texts))])
     return texts
 
@@ -211,7 +203,7 @@ def _per_target(n: int) -> list[int]:
 
 def scene_episodes(base_id: str, split: str) -> tuple[list[dict], dict[str, int]]:
     """Episodes of one scene for one language split, and the rejection counts."""
-    _, kind = parse_split(split)
+    _, kind = parse_lang_split(split)
     variant = SCENE_VARIANT[kind]
     scene = get_scene(variant_id(base_id, variant) if variant else base_id)
     twin = None
@@ -259,7 +251,7 @@ def scene_episodes(base_id: str, split: str) -> tuple[list[dict], dict[str, int]
                     "id": f"{base_id}_{kind}_{t.id}_{j:02d}",
                     "scene": scene.scene_id,
                     "split": split,
-                    "task": TASK,
+                    "task": LANGOBJECTNAV,
                     "lang_split": kind,
                     "object_type": t.category,
                     "target_instance_id": t.id,
@@ -279,9 +271,9 @@ def check_episode(ep: dict) -> None:
     scene = get_scene(ep["scene"])
     relax = ep.get("lang_split") == "hidden_control"
     texts, clauses = ep["descriptions"], ep["description_clauses"]
-    if len(texts) != len(clauses) or len(texts) < N_DESCRIPTIONS:
+    if len(texts) != len(clauses) or len(texts) < DESCRIPTIONS_PER_EPISODE:
         raise DescriptionError(
-            f"episode {ep['id']}: needs {N_DESCRIPTIONS} descriptions with clauses"
+            f"episode {ep['id']}: needs {DESCRIPTIONS_PER_EPISODE} descriptions with clauses"
         )
     if ep["description"] != texts[0]:
         raise DescriptionError(f"episode {ep['id']}: description is not the first of descriptions")
@@ -291,11 +283,13 @@ def check_episode(ep: dict) -> None:
 
 # ----------------------------------------------------------------------------- splits
 def _order(episodes: list[dict], scene_ids: list[str]) -> list[dict]:
-    s_pos = {s: i for i, s in enumerate(scene_ids)}
+    """File order: start j of target k of base scene s sorts by (j, (k - s) mod 12, s, k)."""
+    scene_pos = {sid: i for i, sid in enumerate(scene_ids)}
 
     def key(e):
-        j, k = e["_order"]
-        return (j, (k - s_pos[e["scene"].split("~")[0]]) % 12, s_pos[e["scene"].split("~")[0]], k)
+        start, target = e["_order"]
+        pos = scene_pos[e["scene"].split("~")[0]]
+        return (start, (target - pos) % 12, pos, target)
 
     ordered = sorted(episodes, key=key)
     for e in ordered:
@@ -303,14 +297,11 @@ def _order(episodes: list[dict], scene_ids: list[str]) -> list[dict]:
     return ordered
 
 
-def _scene_job(args):
-    return scene_episodes(*args)
-
-
 def generate_split(split: str, workers: int = 1, progress: bool = True):
-    scene_split, _ = parse_split(split)
+    """Episodes of one language split (not ``mini``) in file order and the rejections by reason."""
+    scene_split, _ = parse_lang_split(split)
     ids = splits.scene_ids(scene_split)
-    results = map_scenes(_scene_job, [(sid, split) for sid in ids], split, workers, progress)
+    results = map_scenes(scene_episodes, [(sid, split) for sid in ids], split, workers, progress)
     eps = _order([e for es, _ in results for e in es], ids)
     for e in eps:
         validate_episode(e)
@@ -319,7 +310,7 @@ def generate_split(split: str, workers: int = 1, progress: bool = True):
 
 def generate_all(split_names, root: Path | None = None, workers: int = 1) -> dict:
     root = root or data_root()
-    task_dir = root / TASK
+    task_dir = root / LANGOBJECTNAV
     made: dict[str, list[dict]] = {}
     for split in split_names:
         if split == "mini":
@@ -331,7 +322,7 @@ def generate_all(split_names, root: Path | None = None, workers: int = 1) -> dic
     if "mini" in split_names:
         mini = []
         for s in LANG_SPLITS:
-            src = made.get(s) or load_split(s, TASK, root).episodes
+            src = made.get(s) or load_split(s, LANGOBJECTNAV, root).episodes
             mini += [dict(e, split="mini") for e in src[:MINI_PER_SPLIT]]
         _write(task_dir, "mini", mini, {}, 0.0)
     return json.loads((task_dir / "manifest.json").read_text())
@@ -345,10 +336,10 @@ def _write(task_dir: Path, split: str, eps, rej, seconds: float) -> None:
     manifest = json.loads(path.read_text()) if path.exists() else {"splits": {}}
     manifest.update(
         {
-            "task": TASK,
+            "task": LANGOBJECTNAV,
             "generator_version": GENERATOR_VERSION,
             "episodes_per_scene": EPISODES_PER_SCENE,
-            "descriptions_per_episode": N_DESCRIPTIONS,
+            "descriptions_per_episode": DESCRIPTIONS_PER_EPISODE,
         }
     )
     manifest["splits"][split] = {
@@ -361,26 +352,12 @@ def _write(task_dir: Path, split: str, eps, rej, seconds: float) -> None:
     }
     manifest["splits"] = dict(sorted(manifest["splits"].items()))
     write_manifest(path, manifest)
-    print(f"[datasets] {TASK}/{split}: {len(eps)} episodes, rejected {rej}, sha256 {sha[:12]}",
-          file=sys.stderr)  # fmt: skip
+    print(
+        f"[datasets] {LANGOBJECTNAV}/{split}: {len(eps)} episodes, rejected {rej}, sha256 {sha[:12]}",
+        file=sys.stderr,
+    )
 
 
 def verify(split_names, root: Path | None = None) -> list[str]:
     """Re-load every split and compare its hash and count with the manifest; returns the problems."""
-    from vista_mani.envs.episodes.io import verify_splits
-
-    return verify_splits(TASK, split_names, root)
-
-
-def generate_cli(args: argparse.Namespace) -> int:
-    names = getattr(args, "splits", None) or list(ALL_SPLITS)
-    generate_all(names, Path(args.root) if getattr(args, "root", None) else None,
-                 workers=getattr(args, "workers", 1) or 1)  # fmt: skip
-    return 0
-
-
-def verify_cli(args: argparse.Namespace) -> int:
-    from vista_mani.envs.episodes.io import report_problems
-
-    names = getattr(args, "splits", None) or list(ALL_SPLITS)
-    return report_problems(verify(names, Path(args.root) if getattr(args, "root", None) else None))
+    return verify_splits(LANGOBJECTNAV, split_names, root)

@@ -3,7 +3,7 @@
 A description is a set of **clauses** about one object instance, e.g.
 ``{"category": "Apple", "color": "red", "size": "small", "relations": [["on", "desk"], ["near", "Laptop"]]}``,
 rendered to text with one of at least three phrasings per attribute and relation ("the little red apple
-sitting on the desk next to the laptop"). The generator (:mod:`.lang_dataset`) only emits a description
+sitting on the desk next to the laptop"). The generator (:mod:`vista_mani.envs.episodes.gen.langobjectnav`) only emits a description
 after :func:`check_description` has
 
 1. **parsed the text back** into clauses with :func:`parse_description` (a strict parser of this module's
@@ -198,8 +198,8 @@ def _parse_head(text: str) -> tuple[dict, str]:
     # uncommon objects: their own templates, with an optional colour slot
     for cat, tpls in _uncommon_templates().items():
         for tpl in tpls:
-            pat = re.escape(tpl).replace(re.escape("{color}"), "(?P<color>" + "|".join(
-                re.escape(c) for c in colors) + ")")  # fmt: skip
+            color_group = "(?P<color>" + "|".join(re.escape(c) for c in colors) + ")"
+            pat = re.escape(tpl).replace(re.escape("{color}"), color_group)
             m = re.match(pat + r"(?= |$)", text)
             if m:
                 color = m.groupdict().get("color")
@@ -275,7 +275,7 @@ def parse_description(text: str) -> dict:
 
 # ----------------------------------------------------------------------------- semantics
 @dataclass(frozen=True)
-class _Shape:
+class Shape:
     """What the predicates need of one instance: footprint, heights, support surface."""
 
     inst: Instance
@@ -284,23 +284,23 @@ class _Shape:
     z1: float
 
 
-_SHAPES_CACHE: dict[int, tuple[SceneSpec, dict[str, _Shape]]] = {}
+_SHAPES_CACHE: dict[int, tuple[SceneSpec, dict[str, Shape]]] = {}
 
 
-def _shapes(scene: SceneSpec) -> dict[str, _Shape]:
+def scene_shapes(scene: SceneSpec) -> dict[str, Shape]:
     """Shapes of a scene's non-structure instances, cached per scene object (scenes are immutable)."""
     hit = _SHAPES_CACHE.get(id(scene))
     if hit is not None and hit[0] is scene:
         return hit[1]
     from vista_mani.envs.scenes.assets.meshes import instance_local_bounds
-    from vista_mani.envs.scenes.gen.generate import footprint
+    from vista_mani.envs.scenes.gen.rects import footprint
 
     out = {}
     for inst in scene.instances:
         if inst.kind == "structure":
             continue
         lo, hi = instance_local_bounds(inst)
-        out[inst.id] = _Shape(
+        out[inst.id] = Shape(
             inst, footprint(inst), inst.position[2] + lo[2], inst.position[2] + hi[2]
         )
     if len(_SHAPES_CACHE) > 64:
@@ -309,7 +309,7 @@ def _shapes(scene: SceneSpec) -> dict[str, _Shape]:
     return out
 
 
-def _rect_gap(rect, x: float, y: float) -> float:
+def rect_gap(rect, x: float, y: float) -> float:
     c, s = math.cos(rect.yaw), math.sin(rect.yaw)
     dx, dy = x - rect.cx, y - rect.cy
     u, v = abs(c * dx + s * dy) - rect.hx, abs(-s * dx + c * dy) - rect.hy
@@ -318,20 +318,20 @@ def _rect_gap(rect, x: float, y: float) -> float:
 
 def _covered_height(furn: Instance, x: float, y: float) -> float:
     """Lowest bottom of a furniture part above the floor point (x, y) (inf if none covers it)."""
-    from vista_mani.envs.scenes.assets.furniture import _part_aabb
+    from vista_mani.envs.scenes.assets.furniture import part_aabb
 
     c, s = math.cos(furn.yaw), math.sin(furn.yaw)
     dx, dy = x - furn.position[0], y - furn.position[1]
     u, v = c * dx + s * dy, -s * dx + c * dy
     best = math.inf
     for p in furn.parts:
-        lo, hi = _part_aabb(p)
+        lo, hi = part_aabb(p)
         if lo[0] <= u <= hi[0] and lo[1] <= v <= hi[1] and lo[2] > 0.05:
             best = min(best, furn.position[2] + lo[2])
     return best
 
 
-def holds(rel: str, arg: str, sh: _Shape, scene: SceneSpec, shapes: dict[str, _Shape]) -> bool:
+def holds(rel: str, arg: str, sh: Shape, scene: SceneSpec, shapes: dict[str, Shape]) -> bool:
     """Whether relation ``rel`` with argument ``arg`` is true of the instance ``sh``."""
     inst = sh.inst
     cx, cy = sh.rect.cx, sh.rect.cy
@@ -344,7 +344,7 @@ def holds(rel: str, arg: str, sh: _Shape, scene: SceneSpec, shapes: dict[str, _S
         return room is not None and room.type == arg
     if rel == "near":
         return any(
-            o.inst.id != inst.id and o.inst.category == arg and _rect_gap(o.rect, cx, cy) < NEAR_M
+            o.inst.id != inst.id and o.inst.category == arg and rect_gap(o.rect, cx, cy) < NEAR_M
             for o in shapes.values()
         )
     if rel == "under":
@@ -378,7 +378,7 @@ def referents(clauses: dict, scene: SceneSpec, relax_hidden: bool = False) -> li
     ``relax_hidden`` reads ``under X`` / ``inside X`` as ``near X``: the hidden-control split keeps the
     hidden split's text while its object stands in plain view beside the same furniture.
     """
-    shapes = _shapes(scene)
+    shapes = scene_shapes(scene)
     out = []
     for sh in shapes.values():
         inst = sh.inst

@@ -1,0 +1,230 @@
+"""VISTA's perception: imagination and alignment turned into the goal evidence the CoW stack maps.
+
+- **Imagination** (:class:`ImagineAndAlign`): I_SD is drawn from a caption and cached per caption;
+  I_inpaint redraws the current view when the scheduler (:mod:`vista_mani.agents.vista.ais`) says
+  so. Static mode captions the goal text alone (+ train-caption priors, fixed per episode); dynamic
+  mode re-captions the view (goal + the furniture in view) on each refresh and keeps that caption in
+  between. The filter's encoding of (I_SD, I_inpaint) is reused until either changes.
+- **Alignment**: the Perceptual Alignment Filter gives A_t over the view, and s_t (the cosine of its
+  embeddings of I_SD and O_t) for the scheduler's next decision.
+- **Verification** (:func:`verified_evidence`): the learned text localizer's map L_t counts fully
+  only where the (dilated) filter mask supports it, and half elsewhere, so only pixels both agree
+  on reach the localizer's threshold.
+
+Nothing here reads privileged observations.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+
+from vista_mani.agents.api import TaskSpec
+from vista_mani.agents.localizers.base import Localizer, make_localizer
+
+SUPPORT_DILATION = 8
+"""Pixels the filter mask grows by before it verifies the text localizer's evidence."""
+UNSUPPORTED_WEIGHT = 0.5
+"""What evidence outside the filter's support counts for."""
+
+
+class StageTimer:
+    """Per-stage wall time (seconds) of one decision, summed over calls, for the trace."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    def clear(self) -> None:
+        self.seconds = {}
+
+    def add(self, key: str, seconds: float) -> None:
+        self.seconds[key] = self.seconds.get(key, 0.0) + seconds
+
+    def run(self, key: str, fn: Callable[..., Any], *args: Any) -> Any:
+        t0 = time.perf_counter()
+        out = fn(*args)
+        self.add(key, time.perf_counter() - t0)
+        return out
+
+
+def as_rgb8(rgb: np.ndarray) -> np.ndarray:
+    """The observation's colour image as uint8 (H, W, 3), whether it came as uint8 or as floats."""
+    rgb = np.asarray(rgb)
+    if rgb.dtype != np.uint8:
+        rgb = np.clip(rgb * (255 if rgb.max() <= 1.0 else 1), 0, 255).astype(np.uint8)
+    return rgb[..., :3]
+
+
+def describe_attention(amap: np.ndarray, threshold: float) -> str:
+    """'the mask highlights the left side of the view (12 % of pixels)'."""
+    on = amap >= threshold
+    frac = float(on.mean())
+    if frac < 0.002:
+        return "the mask highlights nothing in view"
+    cols = np.flatnonzero(on.any(0))
+    rows = np.flatnonzero(on.any(1))
+    cx, cy = cols.mean() / amap.shape[1], rows.mean() / amap.shape[0]
+    side = "left side" if cx < 0.38 else "right side" if cx > 0.62 else "centre"
+    height = "upper" if cy < 0.38 else "lower" if cy > 0.62 else "middle"
+    return f"the mask highlights the {height} {side} of the view ({100 * frac:.0f} % of pixels)"
+
+
+def verified_evidence(evidence: np.ndarray, attention: np.ndarray, threshold: float) -> np.ndarray:
+    """The text localizer's ``evidence`` where the filter's ``attention`` (>= ``threshold``,
+    dilated) supports it, :data:`UNSUPPORTED_WEIGHT` of it elsewhere (float32)."""
+    support = ndimage.binary_dilation(attention >= threshold, iterations=SUPPORT_DILATION)
+    return np.where(support, evidence, UNSUPPORTED_WEIGHT * evidence).astype(np.float32)
+
+
+class VistaPerception(Localizer):
+    """The localizer slot of the CoW stack: ``relevance`` is VISTA's verified goal evidence.
+
+    It owns the learned text localizer (L_t, also the captioner's and the commonsense cue's
+    landmark detector); ``perceive`` (the policy's, which knows the pose and the scheduler) turns an
+    observation into the evidence.
+    """
+
+    name = "vista"
+    privileged = False
+
+    def __init__(self, perceive: Callable[[dict], np.ndarray]):
+        self.text = make_localizer("learned", {})
+        self.threshold = float(self.text.threshold)
+        self.perceive = perceive
+
+    def reset(self, goal: str, task: TaskSpec | None = None) -> None:
+        super().reset(goal, task)
+        self.text.reset(goal, task)
+
+    def relevance(self, observation: dict) -> np.ndarray:
+        return self.perceive(observation)
+
+
+class ImagineAndAlign:
+    """Imagination (optional) and the Perceptual Alignment Filter over one episode.
+
+    Without an ``imaginer`` the filter sees blank imagined inputs (the ``imagination=false``
+    ablation). Call :meth:`reset` per episode and :meth:`attend` per step.
+    """
+
+    def __init__(
+        self,
+        paf: Any,
+        threshold: float,
+        timer: StageTimer,
+        imaginer: Any = None,
+        captioner: Any = None,
+        seed: int = 0,
+    ) -> None:
+        self.paf = paf
+        self.threshold = float(threshold)
+        self.timer = timer
+        self.imaginer = imaginer
+        self.captioner = captioner
+        self.seed = int(seed)
+        self.reset()
+
+    @property
+    def imagines(self) -> bool:
+        return self.imaginer is not None
+
+    def reset(self) -> None:
+        self.caption = ""
+        self.inpainted: np.ndarray | None = None  # I_inpaint
+        self._imagined: dict[str, np.ndarray] = {}  # I_SD per caption
+        self._inpaint_count = 0
+        self._features = None  # the filter's encoding of (I_SD, I_inpaint)
+        self._features_key: tuple | None = None
+
+    @property
+    def imagined(self) -> np.ndarray | None:
+        """I_SD of the current caption (None before the first imagination)."""
+        return self._imagined.get(self.caption) if self.caption else None
+
+    def attend(
+        self,
+        rgb: np.ndarray,
+        size: tuple[int, int],
+        goal: str,
+        category: str | None,
+        mode: str,
+        refresh: bool,
+    ) -> tuple[np.ndarray, float | None]:
+        """A_t over the view at ``size``, and s_t (None without imagination).
+
+        ``mode`` and ``refresh`` are the scheduler's: the imagination mode, and whether dynamic
+        imagination redraws the view this step.
+        """
+        import torch
+
+        from vista_mani.agents.vista.models.paf import to_input
+
+        view = to_input(rgb[None], self.paf.cfg.image_size)
+        if self.imagines:
+            self._imagine(view, rgb, goal, category, mode, refresh)
+        elif self._features is None:
+            self._features = self._encode(torch.zeros_like(view), torch.zeros_like(view))
+        t0 = time.perf_counter()
+        similarity = None
+        with torch.no_grad():
+            logits, e_obs, e_sd = self.paf(
+                view, return_embeddings=True, imagined_features=self._features
+            )
+            if self.imagines:
+                similarity = float((e_obs[0] * e_sd[0]).sum())
+            attention = torch.nn.functional.interpolate(
+                torch.sigmoid(logits), size=size, mode="bilinear", align_corners=False
+            )
+        self.timer.add("filter", time.perf_counter() - t0)
+        return attention[0, 0].numpy(), similarity
+
+    def _imagine(
+        self,
+        view: Any,
+        rgb: np.ndarray,
+        goal: str,
+        category: str | None,
+        mode: str,
+        refresh: bool,
+    ) -> None:
+        from vista_mani.agents.vista.imagination.base import caption_seed
+        from vista_mani.agents.vista.imagination.diffusion import inpaint_mask
+        from vista_mani.agents.vista.models.paf import to_input
+
+        side = self.paf.cfg.image_size
+        if mode == "static":
+            caption = self.captioner.static(goal, category)
+        elif refresh or not self.caption:
+            caption = self.timer.run("caption", self.captioner.dynamic, goal, rgb, category)
+        else:
+            caption = self.caption  # dynamic between refreshes: keep the last view's caption
+        self.caption = caption
+        if caption not in self._imagined:
+            self._imagined[caption] = self.timer.run(
+                "imagine", self.imaginer.imagine, caption, caption_seed(caption) ^ self.seed
+            )
+        if refresh:
+            small = (view[0].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+            mask = inpaint_mask((side, side))
+            self.inpainted = self.timer.run(
+                "inpaint", self.imaginer.inpaint, small, mask, caption, caption_seed(caption) + 1
+            )
+            self._inpaint_count += 1
+        key = (caption, self._inpaint_count)
+        if key != self._features_key:  # re-encode the imagined inputs only when they change
+            goal_view = to_input(self._imagined[caption][None], side)
+            inpainted_view = to_input(self.inpainted[None], side)
+            self._features = self.timer.run(
+                "filter_encode", self._encode, goal_view, inpainted_view
+            )
+            self._features_key = key
+
+    def _encode(self, imagined: Any, inpainted: Any) -> Any:
+        import torch
+
+        with torch.no_grad():
+            return self.paf.encode_imagined(imagined, inpainted)

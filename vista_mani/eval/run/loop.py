@@ -1,0 +1,305 @@
+"""The per-episode loop: :class:`EpisodeRunner` owns one environment and one policy and turns each
+episode into an :class:`~vista_mani.eval.run.records.EpisodeRecord`.
+
+Per step the policy sees the observation (privileged keys removed unless it declared
+``privileged = True``, the episode's instruction added) and returns an action. An invalid action
+(``None``, unknown name or index) is a step in which nothing happens: the env is not stepped, the last
+state repeats in the trajectory and ``invalid_actions`` counts it. ``Stop`` ends the episode with
+termination ``"stop"``, the preset's ``max_steps`` with ``"timeout"``, an exception in the policy or
+the simulator with ``"error"`` and a traceback summary in ``error``. The task's scorer
+(:mod:`vista_mani.eval.run.tasks`) fills in the metrics.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+import time
+import traceback
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from vista_mani.agents.api import ACTION_NAMES, PRIVILEGED_KEYS, TaskSpec, action_to_index
+from vista_mani.agents.registry import make_policy
+from vista_mani.eval.run.config import WorkerSetup, episode_seed
+from vista_mani.eval.run.records import EpisodeRecord, Score
+from vista_mani.eval.run.tasks import episode_task, scorer_for
+from vista_mani.eval.run.trajectory import Trajectory, info_scalar
+
+STOP = ACTION_NAMES.index("Stop")
+ERROR_MAX_CHARS = 4000
+"""The longest traceback summary kept in a record's ``error``."""
+
+
+def short_traceback(exc: BaseException) -> str:
+    """The last frames of ``exc``'s traceback, at most :data:`ERROR_MAX_CHARS` characters."""
+    text = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__, limit=-4))
+    return text[-ERROR_MAX_CHARS:]
+
+
+def safe_name(s: str) -> str:
+    """``s`` as a file name: anything but letters, digits and ``-_.`` becomes ``_``."""
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in s)
+
+
+def _is_maniskill_env(env: Any) -> bool:
+    return any(c.__module__.startswith("mani_skill") for c in type(env.unwrapped).__mro__)
+
+
+def _episode_instruction(ep: Mapping[str, Any]) -> str | None:
+    v = ep.get("instruction", ep.get("description"))
+    return None if v is None else str(v)
+
+
+def make_env(setup: WorkerSetup) -> Any:
+    """``gym.make`` the setup's environment (ManiSkill envs wrapped in ``CPUGymWrapper``)."""
+    import gymnasium as gym
+
+    if ":" not in setup.env_id:
+        import vista_mani.envs  # noqa: F401  (registers VistaObjectNav-v1)
+    env = gym.make(
+        setup.env_id,
+        preset=setup.preset_name,
+        split=setup.split,
+        privileged=setup.privileged,
+        width=setup.width,
+        height=setup.height,
+    )
+    if _is_maniskill_env(env):
+        from mani_skill.utils.wrappers import CPUGymWrapper
+
+        env = CPUGymWrapper(env)
+    return env
+
+
+def crash_record(ep: dict, index: int, setup: WorkerSetup, message: str) -> EpisodeRecord:
+    """The record of an episode that never ran to an end: its worker died, or the bookkeeping failed."""
+    seed = episode_seed(setup.base_seed, str(ep["id"]))
+    return EpisodeRecord(
+        **setup.record_identity(ep, index, seed),
+        **scorer_for(episode_task(ep)).error_score(ep, Trajectory()).record_fields(),
+        steps=0,
+        termination="error",
+        error=message,
+        invalid_actions=0,
+        target_ever_seen=False,
+        env_success=None,
+        trajectory=[],
+        video=None,
+        wall_time_s=0.0,
+    )
+
+
+class EpisodeRunner:
+    """Owns one environment and one policy; runs episodes one at a time."""
+
+    def __init__(self, setup: WorkerSetup) -> None:
+        self.setup = setup
+        self.policy = make_policy(setup.agent, setup.agent_options)
+        declared = bool(getattr(self.policy, "privileged", False))
+        if declared != setup.privileged:
+            raise RuntimeError(
+                f"policy {setup.agent!r} instance says privileged={declared}, but its class/factory "
+                f"declared privileged={setup.privileged}; declare it on the class"
+            )
+        self.env = make_env(setup)
+        self._env_broken = False
+        self._topdowns: dict[str, Any] = {}
+        self._warned_topdown = False
+        self._instruction: str | None = None
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.env.close()
+
+    def _policy_obs(self, obs: Mapping[str, Any]) -> dict:
+        if self.setup.privileged:
+            out = dict(obs)
+        else:
+            out = {k: v for k, v in obs.items() if k not in PRIVILEGED_KEYS}
+        if self._instruction is not None:
+            out["instruction"] = self._instruction
+        return out
+
+    def _video(self, ep: dict) -> Any:
+        if not self.setup.video_dir:
+            return None
+        from vista_mani.eval.video import EpisodeVideo, load_topdown
+
+        scene = str(ep.get("scene"))
+        if scene not in self._topdowns:
+            try:
+                self._topdowns[scene] = load_topdown(scene)
+            except Exception as e:  # a missing map must not cost the episode
+                print(f"[vista-mani] top-down map for {scene} failed: {e}", file=sys.stderr)
+                self._topdowns[scene] = None
+            if self._topdowns[scene] is None and not self._warned_topdown:
+                self._warned_topdown = True
+                print(
+                    "[vista-mani] no top-down map available; videos show the RGB view only",
+                    file=sys.stderr,
+                )
+        path = Path(self.setup.video_dir) / f"{safe_name(str(ep['id']))}.mp4"
+        return EpisodeVideo(path, ep, self._topdowns[scene])
+
+    def _overlay(self) -> tuple[list | None, list | None]:
+        """The policy's ``video_overlay()`` (panels, text lines), or (None, None) without one."""
+        overlay = getattr(self.policy, "video_overlay", None)
+        return overlay() if callable(overlay) else (None, None)
+
+    def _write_trace(self, ep: dict) -> str | None:
+        """The policy's per-step trace as ``traces/<episode>.jsonl`` (relative path), if it has one."""
+        get = getattr(self.policy, "episode_trace", None)
+        if not self.setup.trace_dir or not callable(get):
+            return None
+        try:
+            rows = get()
+            if not rows:
+                return None
+            d = Path(self.setup.trace_dir)
+            d.mkdir(parents=True, exist_ok=True)
+            name = f"{safe_name(str(ep['id']))}.jsonl"
+            tmp = d / (name + ".tmp")
+            with open(tmp, "w") as f:
+                for row in rows:
+                    f.write(json.dumps(row, default=float) + "\n")
+            tmp.replace(d / name)
+            return f"traces/{name}"
+        except Exception as e:  # a trace must not cost the episode
+            print(f"[vista-mani] trace for {ep.get('id')} failed: {e}", file=sys.stderr)
+            return None
+
+    def run_episode(self, ep: dict, index: int) -> EpisodeRecord:
+        """Run one episode and return its record (never raises for policy or env failures)."""
+        t0 = time.perf_counter()
+        s = self.setup
+        seed = episode_seed(s.base_seed, str(ep["id"]))
+        traj = Trajectory()
+        termination: str | None = None
+        error: str | None = None
+        info: Mapping[str, Any] = {}
+        video = None
+        video_path = None
+        self._instruction = _episode_instruction(ep)
+        try:
+            if self._env_broken:
+                self.env.close()
+                self.env = make_env(s)
+                self._env_broken = False
+            obs, info = self.env.reset(seed=seed, options={"episode": ep})
+            traj.observe(info)
+        except Exception as e:
+            self._env_broken = True
+            termination, error = "error", "env.reset failed: " + short_traceback(e)
+        if termination is None:
+            try:
+                self.policy.reset(self._task(ep, seed))
+            except Exception as e:
+                termination, error = "error", "policy.reset raised: " + short_traceback(e)
+        if termination is None:
+            try:  # after the reset, so the first frame already has the policy's overlay layout
+                video = self._video(ep)
+                if video is not None:
+                    video.add(obs["rgb"], traj.poses[-1], f"{ep['id']} step 0", *self._overlay())
+            except Exception as e:
+                print(f"[vista-mani] video for {ep['id']} disabled: {e}", file=sys.stderr)
+                video = None
+        while termination is None:
+            if traj.steps >= s.max_steps:
+                termination = "timeout"
+                break
+            try:
+                action = self.policy.act(self._policy_obs(obs))
+            except Exception as e:
+                termination, error = "error", "policy.act raised: " + short_traceback(e)
+                break
+            idx = action_to_index(action)
+            traj.steps += 1
+            if idx is None:
+                traj.repeat_last()
+            else:
+                try:
+                    obs, _, _, _, info = self.env.step(idx)
+                    traj.observe(info)
+                except Exception as e:
+                    self._env_broken = True
+                    termination, error = "error", "env.step failed: " + short_traceback(e)
+                    break
+                if idx == STOP:
+                    termination = "stop"
+            if video is not None:
+                try:
+                    name = ACTION_NAMES[idx] if idx is not None else f"invalid {action!r}"[:40]
+                    label = f"{ep['id']} step {traj.steps}: {name}"
+                    video.add(obs["rgb"], traj.poses[-1], label, *self._overlay())
+                except Exception as e:
+                    print(f"[vista-mani] video for {ep['id']} stopped: {e}", file=sys.stderr)
+                    video.abort()
+                    video = None
+        if video is not None:
+            try:
+                p = video.close()
+                video_path = None if p is None else f"videos/{p.name}"
+            except Exception as e:
+                print(f"[vista-mani] video for {ep['id']} failed: {e}", file=sys.stderr)
+        score, env_success, termination, error = self._score(ep, traj, info, termination, error)
+        trace_path = self._write_trace(ep)
+        return EpisodeRecord(
+            **s.record_identity(ep, index, seed),
+            **score.record_fields(),
+            steps=int(traj.steps),
+            termination=termination,
+            error=error,
+            invalid_actions=int(traj.invalid_actions),
+            target_ever_seen=bool(traj.target_ever_seen),
+            env_success=env_success,
+            trajectory=traj.poses,
+            video=video_path,
+            trace=trace_path,
+            wall_time_s=round(time.perf_counter() - t0, 4),
+        )
+
+    def _score(
+        self,
+        ep: dict,
+        traj: Trajectory,
+        info: Mapping[str, Any],
+        termination: str,
+        error: str | None,
+    ) -> tuple[Score, bool | None, str, str | None]:
+        """(score, env_success, termination, error): the task's score, or its error score when the
+        episode never observed a state or the scorer failed (which turns the episode into an error)."""
+        scorer = scorer_for(episode_task(ep))
+        env_success = None
+        if traj.poses:
+            try:
+                env_success = bool(info_scalar(info, "success", False)) if info else None
+                score = scorer.score(ep, traj, info, termination, self.setup.success_distance)
+                return score, env_success, termination, error
+            except Exception as e:
+                termination = "error"
+                error = (error + "\n" if error else "") + "metrics failed: " + short_traceback(e)
+        return scorer.error_score(ep, traj), env_success, termination, error
+
+    def run_episode_safe(self, ep: dict, index: int) -> EpisodeRecord:
+        """:meth:`run_episode`, but a failure of the bookkeeping itself becomes an error record too."""
+        try:
+            return self.run_episode(ep, index)
+        except Exception as e:
+            self._env_broken = True
+            msg = "runner failed: " + short_traceback(e)
+            print(f"[vista-mani] episode {ep.get('id')}: {msg}", file=sys.stderr)
+            return crash_record(ep, index, self.setup, msg)
+
+    def _task(self, ep: dict, seed: int) -> TaskSpec:
+        return TaskSpec(
+            task=episode_task(ep),
+            target_category=str(ep["object_type"]),
+            instruction=_episode_instruction(ep),
+            preset=dict(self.setup.preset),
+            episode_id=str(ep["id"]),
+            action_names=ACTION_NAMES,
+            seed=seed,
+        )
