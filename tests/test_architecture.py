@@ -6,6 +6,7 @@ Every ``import`` of every ``vista_mani`` module counts, at module level and insi
 * layers point one way: ``envs`` imports nothing from ``agents``, ``eval``, ``offline`` or the CLI;
   ``agents`` nothing from ``eval``, ``offline`` or the CLI; ``eval`` nothing from ``offline`` or the
   CLI; ``offline`` not the CLI; ``paths`` nothing at all;
+* runtime agents see only the public action and preset types of ``envs``;
 * no module over 600 lines, at most 15 modules directly in ``envs/``;
 * package files are located through :mod:`vista_mani.paths` only (no ``parents[N]`` / ``__file__``).
 """
@@ -144,6 +145,21 @@ def test_layers_import_one_way(layer):
         if any(_in(m, f) for f in FORBIDDEN[layer])
     ]
     assert not bad, f"{layer} must not import {FORBIDDEN[layer]}:\n" + "\n".join(bad)
+
+
+# the public observation/action types: the only parts of envs a runtime agent may import
+AGENT_VISIBLE_ENVS = ("vista_mani.envs.actions", "vista_mani.envs.presets")
+
+
+def test_agents_see_only_public_action_and_preset_types():
+    bad = [
+        f"{MODULES[n].relative_to(PKG.parent)}:{line} imports {m}"
+        for n, edges in GRAPH.items()
+        if _in(n, "vista_mani.agents")
+        for m, line in edges
+        if _in(m, "vista_mani.envs") and m not in AGENT_VISIBLE_ENVS
+    ]
+    assert not bad, f"agents may import only {AGENT_VISIBLE_ENVS} from envs:\n" + "\n".join(bad)
 
 
 def test_module_sizes():

@@ -298,6 +298,24 @@ def _lazy_group(sub, name: str, help_: str, table: dict, argv: Sequence[str], fm
             sp.set_defaults(func=getattr(module, command.run))
 
 
+def _task_splits_root(parser: argparse.ArgumentParser, verb: str, root_help: str) -> None:
+    """The ``--task``, ``--splits`` and ``--root`` options shared by ``datasets generate`` / ``verify``."""
+    parser.add_argument(
+        "--task",
+        choices=("objectnav", "langobjectnav", "r2r"),
+        default="objectnav",
+        help="which task's data sets",
+    )
+    parser.add_argument(
+        "--splits",
+        nargs="+",
+        default=None,
+        metavar="SPLIT",
+        help=f"splits to {verb} (default: all)",
+    )
+    parser.add_argument("--root", default=None, metavar="DIR", help=root_help)
+
+
 def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     fmt = _HelpFormatter
     p = argparse.ArgumentParser(
@@ -436,25 +454,7 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         description="Generate RoboTHOR-format episode data sets and their manifest.",
         formatter_class=fmt,
     )
-    dg.add_argument(
-        "--task",
-        choices=("objectnav", "langobjectnav", "r2r"),
-        default="objectnav",
-        help="which task's data sets",
-    )
-    dg.add_argument(
-        "--splits",
-        nargs="+",
-        default=None,
-        metavar="SPLIT",
-        help="splits to generate (default: all)",
-    )
-    dg.add_argument(
-        "--root",
-        default=None,
-        metavar="DIR",
-        help="output root (default: the packaged data directory)",
-    )
+    _task_splits_root(dg, "generate", "output root (default: the packaged data directory)")
     dg.add_argument("--workers", type=_positive_int, default=1, help="worker processes")
     dg.set_defaults(func=cmd_datasets_generate)
     dv = dsub.add_parser(
@@ -464,16 +464,7 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         "manifest.",
         formatter_class=fmt,
     )
-    dv.add_argument(
-        "--task",
-        choices=("objectnav", "langobjectnav", "r2r"),
-        default="objectnav",
-        help="which task's data sets",
-    )
-    dv.add_argument(
-        "--splits", nargs="+", default=None, metavar="SPLIT", help="splits to verify (default: all)"
-    )
-    dv.add_argument("--root", default=None, metavar="DIR", help="data set root")
+    _task_splits_root(dv, "verify", "data set root")
     dv.set_defaults(func=cmd_datasets_verify)
     ds = dsub.add_parser(
         "stats",
