@@ -10,18 +10,14 @@ the scene generator's order of random draws) unchanged.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
+from vista_mani.offline.files import sha256
 from vista_mani.paths import DATASETS_DIR
-
-
-def sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def main() -> int:
