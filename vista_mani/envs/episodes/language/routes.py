@@ -262,10 +262,6 @@ def reference_points(geom: SceneGeometry, fine: np.ndarray, spacing: float = REF
     return None
 
 
-def polyline_length(pts: np.ndarray) -> float:
-    return float(np.sum(np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1)))
-
-
 # ----------------------------------------------------------------------------- sampling
 def _route_from(
     geom: SceneGeometry,
