@@ -53,7 +53,7 @@ def main() -> None:
     for name, opts in {**chosen, "cow learned": None}.items():
         out = root / name.replace(" ", "_").replace("=", "-")
         agent = "cow" if opts is None else "vista"
-        options = {"localizer": "learned", "threshold": "0.9"} if opts is None else opts
+        options = {"localizer": "learned"} if opts is None else opts
         t0 = time.time()
         evaluate(
             EvalConfig(

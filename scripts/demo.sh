@@ -21,7 +21,7 @@ run() {  # NAME AGENT [--agent-opt K=V ...]
     --episodes "$EPISODES" --workers "$WORKERS" --seed 0 --out "$OUT/$name" --resume
 }
 run vista vista
-run cow_learned cow --agent-opt localizer=learned --agent-opt threshold=0.9
+run cow_learned cow --agent-opt localizer=learned
 run oracle oracle
 $VM report "$OUT/vista" "$OUT/cow_learned" "$OUT/oracle" --out "$OUT/report.md"
 echo

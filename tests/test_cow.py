@@ -68,6 +68,12 @@ def test_options_convert_from_strings_and_build():
         CowPolicy(explore_horizon=45.0)
     with pytest.raises(PolicyOptionError, match="stop_distance"):
         CowPolicy(stop_distance=1.2)
+    # the goal-map knobs reach its config; a bad one names itself
+    p = make_policy(SPEC, {"miss_logodds": "-0.5", "confirm_frames": "3", "min_stop_pixels": "20"})
+    gc = p.goal_config
+    assert (gc.miss_logodds, gc.confirm_frames, gc.verify_min_pixels) == (-0.5, 3, 20)
+    with pytest.raises(PolicyOptionError, match="miss_logodds=0.5"):
+        CowPolicy(miss_logodds=0.5)
 
 
 def test_privileged_follows_the_localizer(mask_localizer):
@@ -128,12 +134,18 @@ def test_commonsense_scorer_is_plugged_in(monkeypatch, box_world, run_episode):
 # --------------------------------------------------------------------------- box-world episodes
 
 
-def test_stops_at_once_when_the_target_is_close_and_in_view(box_world):
+def test_stops_once_a_close_target_is_confirmed(box_world, run_episode):
+    # one frame makes a candidate, never a Stop; the tilt towards it gives the second viewpoint
     w = box_world.BoxWorld(boxes=((0.7, -0.1, 0.0, 0.9, 0.1, 0.9),), target=0)
     p = CowPolicy()
     p.reset(box_world.task())
-    assert p.act(box_world.gt_obs(w, 0.0, 0.0, 0.0, 0.0)) == STOP
+    assert p.act(box_world.gt_obs(w, 0.0, 0.0, 0.0, 0.0)) != STOP
+    assert len(p.goal_map.candidates()) == 1 and p.goal_map.targets() == []
+    actions, pose, _ = run_episode(p, w, max_steps=6)
+    assert actions[-1] == STOP and len(actions) <= 3
+    assert (pose.x, pose.y) == (0.0, 0.0)
     assert p.last_target_distance == pytest.approx(0.7, abs=0.02)
+    assert [i.state for i in p.goal_map.instances] == ["confirmed"]
 
 
 def test_does_not_stop_when_far_or_barely_visible(box_world):

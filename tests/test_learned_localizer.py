@@ -96,8 +96,8 @@ def test_weights_round_trip(tiny_weights):
     for k, v in lw.model.state_dict().items():
         if k in ref:
             torch.testing.assert_close(v, ref[k])
-    loc = make_localizer("learned", {"weights": str(path), "threshold": "0.6"})
-    assert isinstance(loc, LearnedLocalizer) and loc.threshold == 0.6 and loc.name == "learned"
+    loc = make_localizer("learned_text", {"weights": str(path), "threshold": "0.6"})
+    assert isinstance(loc, LearnedLocalizer) and loc.threshold == 0.6 and loc.name == "learned_text"
 
 
 def test_bad_weights_raise_localizer_error(tmp_path):
@@ -107,7 +107,7 @@ def test_bad_weights_raise_localizer_error(tmp_path):
     bad = tmp_path / "corrupt.pt"
     bad.write_bytes(b"not a torch file")
     with pytest.raises(LocalizerError, match="corrupt.pt"):
-        make_localizer("learned", {"weights": str(bad)})
+        make_localizer("learned_text", {"weights": str(bad)})
     other = tmp_path / "other.pt"
     torch.save({"state_dict": {}}, other)
     with pytest.raises(LocalizerError, match="other.pt"):

@@ -15,8 +15,8 @@ Episode data sets (``vista_mani.envs.episodes``)::
 
 Offline pipelines (``vista_mani.offline``: model data -> training -> ``vista_mani/data/models/``)::
 
-    vista-mani data cooccurrence | data localizer | data imagine
-    vista-mani train localizer | train imagination | train paf | train ais | train reasoner
+    vista-mani data cooccurrence | data localizer | data semantic | data imagine
+    vista-mani train localizer | train semantic | train imagination | train paf | train ais | train reasoner
 
 Results pages (``vista_mani.eval.pages``; they run their own evaluations, resumable)::
 
@@ -217,7 +217,13 @@ DATA_COMMANDS: dict[str, LazyCommand] = {
         "vista_mani.offline.localizer_data",
         "add_data_arguments",
         "data_cli",
-        "render frames + masks from train/val scenes for the learned localizer",
+        "render frames + masks from train/val scenes for localizer v1 (learned_text)",
+    ),
+    "semantic": LazyCommand(
+        "vista_mani.offline.semantic_data",
+        "add_data_arguments",
+        "data_cli",
+        "render agent-view frames + class labels from train/val scenes for localizer v2",
     ),
     "imagine": LazyCommand(
         "vista_mani.offline.imagination_data",
@@ -240,10 +246,11 @@ RESULTS_COMMANDS: dict[str, LazyCommand] = {
         "evaluate VISTA, its ablations and the baselines on the three tasks; write docs/results.md",
     ),
     "localizer": LazyCommand(
-        "vista_mani.offline.localizer_train",
-        "add_evaluate_arguments",
-        "evaluate_cli",
-        "mask IoU of the learned localizer on the val frames",
+        "vista_mani.offline.localizer_measure",
+        "add_arguments",
+        "cli",
+        "IoU / precision / recall / absent-object FP of a localizer on val frames, per category,"
+        " Pasture split and distance; write docs/localizer.md",
     ),
     "imagination": LazyCommand(
         "vista_mani.offline.imagination_measure",
@@ -257,7 +264,13 @@ TRAIN_COMMANDS: dict[str, LazyCommand] = {
         "vista_mani.offline.localizer_train",
         "add_train_arguments",
         "train_cli",
-        "train the learned text-conditioned localizer and write its shipped weights",
+        "train the text-conditioned localizer v1 (`localizer=learned_text`)",
+    ),
+    "semantic": LazyCommand(
+        "vista_mani.offline.semantic_train",
+        "add_train_arguments",
+        "train_cli",
+        "train the closed-set localizer v2 (`localizer=learned`) and write its shipped weights",
     ),
     "imagination": LazyCommand(
         "vista_mani.offline.diffusion_train",

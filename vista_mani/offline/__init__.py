@@ -8,10 +8,12 @@ In the order the files flow (``data/models`` is ``vista_mani/data/models``)::
     1. data for models (rendered sets under runs/; the agent reads cooccurrence.json itself)
     vista-mani data cooccurrence  cooccurrence.py        -> data/models/cooccurrence.json
     vista-mani data localizer     localizer_data.py      -> runs/localizer_data/{train,val}.npz
+    vista-mani data semantic      semantic_data.py       -> runs/semantic_data/{train,val}.npz
     vista-mani data imagine       imagination_data.py    -> runs/imagination_data/{train,val}.npz
 
     2. training and calibration -> data/models/* (weights + a .json model card each)
-    vista-mani train localizer    localizer_train.py     -> localizer_learned.{pt,json}
+    vista-mani train localizer    localizer_train.py     -> localizer_learned.{pt,json} (v1, learned_text)
+    vista-mani train semantic     semantic_train.py      -> localizer_semantic.{pt,json} (v2, learned)
     vista-mani train imagination  diffusion_train.py     -> imagination_diffusion.{pt,json},
                                                             imagination_retrieval.npz,
                                                             caption_priors.json
@@ -23,7 +25,9 @@ In the order the files flow (``data/models`` is ``vista_mani/data/models``)::
                                                             ais runs' decisions, fine-tunes hf)
 
     3. measurements and pages
-    vista-mani results localizer    localizer_train.py   -> val mask IoU (printed)
+    vista-mani results localizer    localizer_measure.py -> data/models/localizer_measurements.json,
+                                                          docs/localizer.md (v1: localizer_train.py
+                                                          evaluate, printed)
     vista-mani results imagination  imagination_measure.py
                                     -> data/models/imagination_measurements.json,
                                        docs/imagination_contact_sheet.png, docs/models.md

@@ -44,7 +44,8 @@ _REGISTRY: dict[str, str | type[Localizer]] = {
     "clip_patch": "vista_mani.agents.localizers.clip:ClipPatchLocalizer",
     "clip_grad": "vista_mani.agents.localizers.clip:ClipGradLocalizer",
     "owl": "vista_mani.agents.localizers.owl:OwlLocalizer",
-    "learned": "vista_mani.agents.localizers.learned:LearnedLocalizer",
+    "learned": "vista_mani.agents.localizers.semantic:SemanticLocalizer",
+    "learned_text": "vista_mani.agents.localizers.learned:LearnedLocalizer",
 }
 
 

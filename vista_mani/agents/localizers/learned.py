@@ -1,4 +1,4 @@
-"""``learned``: a small text-conditioned segmentation network trained in this project.
+"""``learned_text`` (localizer v1): a small text-conditioned segmentation network trained in this project.
 
 No pretrained vision weights can be downloaded here, so the localizer is a compact U-Net trained from
 scratch on frames rendered from the *train* apartments with their ground-truth instance masks
@@ -287,7 +287,7 @@ class LearnedLocalizer(Localizer):
     the value tuned with the weights on held-out train frames), ``device`` (``"cpu"``).
     """
 
-    name = "learned"
+    name = "learned_text"
     privileged = False
 
     def __init__(

@@ -9,16 +9,25 @@ Per step:
 
 1. update the pose (a MoveAhead after which the frame did not change was blocked: the pose stays and
    a short bar ahead is marked blocked), add the depth frame to the map;
-2. run the localizer; pixels with relevance >= ``threshold`` are back-projected into the map
-   (per-cell max confidence);
-3. **Stop** when the localizer sees the target *now* (>= ``min_stop_pixels`` confident pixels) and
-   the nearest of those points is < ``stop_distance`` horizontally from the agent's axis (success
-   needs Stop, < 1.0 m to the target's surface and the target in view; the visible points are never
-   nearer than the surface, so the estimate errs on the safe side);
-4. otherwise, if confident target cells are on the map: drive to a cell within
-   ``approach_distance`` of the nearest target cluster, turn and tilt to face it; a viewpoint from
-   which the target does not show up is excluded and another one tried (after
-   ``max_viewpoints`` the cluster is dropped as a false detection);
+2. run the localizer and add its map to the goal map (:mod:`vista_mani.agents.nav.goal_map`):
+   log-odds with negative evidence, 3-D instances, candidate -> confirmed (seen again from another
+   viewpoint, or in several frames) -> rejected;
+3. **Stop** only when a confirmed instance passes verification in this frame: >= ``min_stop_pixels``
+   of its detected pixels now, covering >= ``min_stop_share`` of the surface seen in its cells (0.2:
+   on train episodes 0-35 it turned one wrong Stop of the learned localizer into a success and
+   changed nothing for ``gt``), the nearest of them < ``stop_distance`` horizontally from the
+   agent (success needs Stop, < 1.0 m to the target's surface and the target in view; the visible
+   points are never nearer than the surface, so the estimate errs on the safe side). An unconfirmed
+   candidate never triggers Stop;
+4. otherwise, go for a confirmed instance (the current one while it lasts, else the strongest),
+   or, with ``approach_candidates``, for a candidate (approaching it is how it gets the second
+   view that confirms or the negative evidence that erases it): drive to a cell within
+   ``approach_distance``, turn and tilt to face it. Facing a candidate that is still unconfirmed,
+   the agent first glances aside once (RotateLeft: a second viewpoint of what is right in front of
+   it). A close view that does not verify is a failed attempt: the viewpoint is excluded and another
+   tried; after ``max_verify_attempts`` the instance is rejected for good. A target that cannot be
+   reached (or not within ``exploit_patience`` steps) is only set aside for ``reject_steps``: that
+   is a planning failure, not evidence against it; after ``max_suspensions`` it is rejected too;
 5. otherwise: the initial spin (``spin_steps`` x RotateLeft; 12 = the full circle), then frontier
    exploration (:mod:`vista_mani.agents.nav.frontier`) in a deterministic order that depends only on the
    map and the pose (never on the episode count).
@@ -48,6 +57,14 @@ from vista_mani.agents.localizers.base import (
     make_localizer,
 )
 from vista_mani.agents.nav.frontier import FrontierContext, FrontierExplorer, FrontierScorer
+from vista_mani.agents.nav.goal_map import (
+    CANDIDATE,
+    FrameEvidence,
+    GoalInstance,
+    GoalMap,
+    GoalMapConfig,
+    GoalMapError,
+)
 from vista_mani.agents.nav.mapping import MapConfig, OccupancyMap, Pose2D, PoseTracker
 from vista_mani.agents.nav.planning import (
     PlanFollower,
@@ -80,11 +97,12 @@ class CowConfig:
     stop_distance: float = 0.95
     min_stop_pixels: int = 12
     min_target_pixels: int = 1
-    """A frame's confident pixels only count (map and stop) when there are at least this many."""
-    max_viewpoints: int = 6
+    """A frame's confident pixels only add goal evidence when there are at least this many."""
+    approach_candidates: bool = True
     viewpoint_exclusion: float = 0.3
     exploit_patience: int = 80
     reject_steps: int = 60
+    max_suspensions: int = 2
     camera_height: float = 0.88
     agent_radius: float = 0.18
     step_size: float = 0.25
@@ -133,7 +151,10 @@ class CowPolicy(BasePolicy):
     calls per episode / per step),
     ``localizer_path`` (model path for localizers that load one), ``spin_steps``,
     ``explore_horizon``, ``approach_distance``, ``stop_distance``, ``min_stop_pixels``,
-    ``min_target_pixels``, ``cell_size``, ``inflation``.
+    ``min_target_pixels``, ``cell_size``, ``inflation``; the goal map's (:class:`GoalMapConfig`):
+    ``goal_cell_size``, ``hit_logodds``, ``miss_logodds``, ``miss_range``, ``merge_radius``,
+    ``confirm_frames``, ``consistent_frames``, ``max_verify_attempts``; ``min_stop_share``,
+    ``approach_candidates``.
     """
 
     def __init__(
@@ -150,6 +171,16 @@ class CowPolicy(BasePolicy):
         min_target_pixels: int = 1,
         cell_size: float = 0.05,
         inflation: float = 0.18,
+        goal_cell_size: float = 0.1,
+        hit_logodds: float = 1.0,
+        miss_logodds: float = -0.8,
+        miss_range: float = 4.0,
+        merge_radius: float = 0.35,
+        confirm_frames: int = 2,
+        consistent_frames: int = 4,
+        max_verify_attempts: int = 6,
+        approach_candidates: bool = True,
+        min_stop_share: float = 0.2,
     ) -> None:
         lo, hi = HORIZON_LIMITS_DEG
         if explore_horizon % 30 != 0 or not lo <= explore_horizon <= hi:
@@ -173,7 +204,25 @@ class CowPolicy(BasePolicy):
             stop_distance=float(stop_distance),
             min_stop_pixels=int(min_stop_pixels),
             min_target_pixels=int(min_target_pixels),
+            approach_candidates=bool(approach_candidates),
         )
+        try:
+            self.goal_config = GoalMapConfig(
+                cell_size=float(goal_cell_size),
+                hit_logodds=float(hit_logodds),
+                miss_logodds=float(miss_logodds),
+                miss_range=float(miss_range),
+                merge_radius=float(merge_radius),
+                confirm_frames=int(confirm_frames),
+                consistent_frames=int(consistent_frames),
+                max_verify_attempts=int(max_verify_attempts),
+                min_frame_pixels=int(min_target_pixels),
+                verify_min_pixels=int(min_stop_pixels),
+                verify_min_share=float(min_stop_share),
+                stop_distance=float(stop_distance),
+            )
+        except GoalMapError as e:
+            raise PolicyOptionError(f"goal-map option: {e}") from e
         self.map_config = MapConfig(cell_size=float(cell_size))
         self.planner_config = PlannerConfig(inflation=float(inflation))
 
@@ -203,7 +252,11 @@ class CowPolicy(BasePolicy):
         self.explorer = FrontierExplorer(self.planner, self.frontier_scorer)
         if callable(getattr(self.frontier_scorer, "reset", None)):
             self.frontier_scorer.reset(self.goal, task)
-        self.rejected_until = np.zeros((self.map.n, self.map.n), dtype=np.int32)
+        self.goal_map = GoalMap(self.goal_config)
+        self._suspended_until: dict[int, int] = {}
+        self._suspensions: dict[int, int] = {}
+        self._target_id: int | None = None
+        self._glanced = False
         self.follower = PlanFollower()
         self.t = 0
         self.spun = 0
@@ -241,14 +294,14 @@ class CowPolicy(BasePolicy):
         if callable(getattr(self.frontier_scorer, "observe", None)):
             self.frontier_scorer.observe(obs, pose, self.map)
 
-        pts = self._localize(obs, pose)
-        if self._should_stop(pts, pose):
+        evidence = self._localize(obs, pose)
+        if self._should_stop(evidence, pose):
             return STOP
 
-        targets = (self.map.confidence >= self.threshold) & (self.rejected_until <= self.t)
-        if np.any(targets):
+        target = self._choose_target(pose)
+        if target is not None:
             self.mode = "exploit"
-            a = self._exploit(targets, pose, horizon)
+            a = self._exploit(target, pose, horizon)
             if a is not None:
                 return a
         if self.mode == "exploit":  # gave up on the detection: back to exploring
@@ -264,30 +317,44 @@ class CowPolicy(BasePolicy):
         return self._explore(obs, pose, horizon)
 
     # --------------------------------------------------------------- perception
-    def _localize(self, obs: dict, pose: Pose2D) -> np.ndarray:
+    def _localize(self, obs: dict, pose: Pose2D) -> FrameEvidence:
+        """The localizer's map of this frame into the goal map; what it saw."""
         rel = np.asarray(self.localizer.relevance(obs), dtype=np.float32)
-        depth = np.asarray(obs["depth"], dtype=np.float32)
-        n = int(np.count_nonzero((rel >= self.threshold) & (depth > 0)))
-        self.last_target_pixels = n
-        if n < self.config.min_target_pixels:
-            self.last_target_distance = math.inf
-            return np.zeros((0, 3))
-        pts = self.map.integrate_relevance(
-            rel, depth, obs["intrinsics"], obs["camera_pose"], pose, self.threshold
+        ev = self.goal_map.update(
+            rel, obs["depth"], obs["intrinsics"], obs["camera_pose"], pose, self.threshold, self.t
         )
-        if len(pts):
-            self.last_target_distance = float(
-                np.min(np.hypot(pts[:, 0] - pose.x, pts[:, 1] - pose.y))
-            )
-        return pts
+        self.last_target_pixels = ev.pixels
+        enough = ev.pixels >= self.config.min_target_pixels
+        self.last_target_distance = ev.nearest if enough else math.inf
+        return ev
 
-    def _should_stop(self, pts: np.ndarray, pose: Pose2D) -> bool:
-        """The target is in view now, with enough pixels, and its nearest point is close enough."""
-        return (
-            self.last_target_pixels >= self.config.min_stop_pixels
-            and len(pts) > 0
-            and self.last_target_distance < self.config.stop_distance
+    def _active(self, inst: GoalInstance) -> bool:
+        return self._suspended_until.get(inst.id, -1) <= self.t
+
+    def _should_stop(self, evidence: FrameEvidence, pose: Pose2D) -> bool:
+        """A confirmed (not set aside) instance passes the close look in this frame."""
+        return any(
+            self.goal_map.verify(inst.id, evidence, pose)
+            for inst in self.goal_map.targets(pose)
+            if self._active(inst)
         )
+
+    def _choose_target(self, pose: Pose2D) -> GoalInstance | None:
+        """The current target while it is still one, else the first confirmed instance, else (with
+        ``approach_candidates``) the current or first candidate."""
+        pools = [self.goal_map.targets(pose)]
+        if self.config.approach_candidates:
+            pools.append(self.goal_map.candidates(pose))
+        for pool in pools:
+            pool = [i for i in pool if self._active(i)]
+            if pool:
+                pick = next((i for i in pool if i.id == self._target_id), pool[0])
+                if pick.id != self._target_id:
+                    self._target_id = pick.id
+                    self._viewpoints, self._exploit_steps, self._glanced = [], 0, False
+                    self.follower.clear()
+                return pick
+        return None
 
     # ------------------------------------------------------------------ motion
     def _level_then(self, action: int, horizon: float) -> int:
@@ -320,43 +387,46 @@ class CowPolicy(BasePolicy):
         return self._level_then(step.action, horizon)
 
     # ----------------------------------------------------------------- exploit
-    def _target_cluster(self, targets: np.ndarray, pose: Pose2D) -> np.ndarray:
-        """Cells (N, 2) of the confident cluster to go for: highest confidence, then nearest."""
-        rr, cc = np.nonzero(targets)
-        r0, r1, c0, c1 = rr.min(), rr.max() + 1, cc.min(), cc.max() + 1
-        sub = targets[r0:r1, c0:c1]
-        merged = ndimage.binary_dilation(sub, iterations=2)
-        labels, n = ndimage.label(merged, structure=np.ones((3, 3), dtype=bool))
-        labels = np.where(sub, labels, 0)
-        best, best_key = None, None
-        conf = self.map.confidence[r0:r1, c0:c1]
-        for lab in range(1, n + 1):
-            cells = np.argwhere(labels == lab)
-            if len(cells) == 0:
-                continue
-            g = cells + np.array([r0, c0])
-            xy = self.map.to_xy(g)
-            d = float(np.min(np.hypot(xy[:, 0] - pose.x, xy[:, 1] - pose.y)))
-            key = (-round(float(conf[cells[:, 0], cells[:, 1]].max()), 2), round(d, 2), lab)
-            if best_key is None or key < best_key:
-                best, best_key = g, key
-        return best
+    def _occ_cells(self, inst: GoalInstance) -> np.ndarray:
+        """The occupancy-map cells (N, 2) covered by the instance's goal cells."""
+        q = self.goal_map.config.cell_size / 4
+        offs = np.array([[-q, -q], [-q, q], [q, -q], [q, q]])
+        rc = self.map.to_cell((inst.xy[:, None, :] + offs[None]).reshape(-1, 2))
+        return np.unique(rc[self.map.inside(rc)], axis=0)
 
-    def _reject(self, cells: np.ndarray) -> None:
-        """Set a detection aside for ``reject_steps``: a false one is forgotten while exploring on,
-        a true one that could not be reached yet gets another try from wherever the agent is then."""
-        self.rejected_until[cells[:, 0], cells[:, 1]] = self.t + self.config.reject_steps
+    def _suspend(self, inst: GoalInstance) -> None:
+        """Set a target aside for ``reject_steps`` (unreachable for now, or out of patience); a
+        target set aside more than ``max_suspensions`` times is rejected."""
+        n = self._suspensions.get(inst.id, 0) + 1
+        self._suspensions[inst.id] = n
+        if n > self.config.max_suspensions:
+            self.goal_map.reject(inst.id)
+        else:
+            self._suspended_until[inst.id] = self.t + self.config.reject_steps
+        self._drop_target()
+
+    def _drop_target(self) -> None:
+        self._target_id = None
         self._viewpoints = []
         self._exploit_steps = 0
         self.follower.clear()
 
-    def _exploit(self, targets: np.ndarray, pose: Pose2D, horizon: float) -> int | None:
-        """Go to the target, face it. None = this detection was given up (explore instead)."""
+    def _failed_look(self, inst: GoalInstance, pose: Pose2D) -> bool:
+        """A close view that did not verify: exclude this viewpoint; True when the instance was
+        rejected for it."""
+        self._viewpoints.append((pose.x, pose.y))
+        if self.goal_map.note_failed_attempt(inst.id):
+            self._drop_target()
+            return True
+        return False
+
+    def _exploit(self, inst: GoalInstance, pose: Pose2D, horizon: float) -> int | None:
+        """Go to the instance, face it. None = it was given up (explore instead)."""
         cfg = self.config
-        cells = self._target_cluster(targets, pose)
+        cells = self._occ_cells(inst)
         self._exploit_steps += 1
-        if self._exploit_steps > cfg.exploit_patience:
-            self._reject(cells)
+        if self._exploit_steps > cfg.exploit_patience or len(cells) == 0:
+            self._suspend(inst)
             return None
         txy = self.map.to_xy(cells)
         d_agent = float(np.min(np.hypot(txy[:, 0] - pose.x, txy[:, 1] - pose.y)))
@@ -377,13 +447,14 @@ class CowPolicy(BasePolicy):
         ac = grid.cells_of(np.array([pose.x, pose.y]))
         d_cell = float(dist[ac[0], ac[1]]) if grid.inside_local(ac) else math.inf
         if min(d_agent, d_cell) <= cfg.approach_distance + 1e-6 and not here_excluded:
-            a = self._face(cells, pose, horizon)
+            a = self._face(inst, pose, horizon)
             if a is not None:
                 return a
-            # facing it and still not a confident close view: try another viewpoint
-            self._viewpoints.append((pose.x, pose.y))
-            if len(self._viewpoints) > cfg.max_viewpoints:
-                self._reject(cells)
+            if inst.state == CANDIDATE and not self._glanced:
+                self._glanced = True  # a second viewpoint of what is right in front
+                return ROTATE_LEFT
+            # facing it and no verified close view: try another viewpoint
+            if self._failed_look(inst, pose):
                 return None
             excluded = disc_mask(grid, np.array(self._viewpoints), cfg.viewpoint_exclusion)
             here_excluded = True
@@ -394,10 +465,11 @@ class CowPolicy(BasePolicy):
             fld = grid.travel_field(goal)
             here = float(grid.lookup(fld, np.array([pose.x, pose.y]))[()])
             if here == 0.0 and not here_excluded:  # in the wider ring: try the view from here
-                a = self._face(cells, pose, horizon)
+                a = self._face(inst, pose, horizon)
                 if a is not None:
                     return a
-                self._viewpoints.append((pose.x, pose.y))
+                if self._failed_look(inst, pose):
+                    return None
                 here_excluded = True
                 continue
             if not math.isfinite(here):
@@ -408,15 +480,13 @@ class CowPolicy(BasePolicy):
             if action is None:
                 continue
             return self._level_then(action, horizon)
-        self._reject(cells)
+        self._suspend(inst)
         return None
 
-    def _face(self, cells: np.ndarray, pose: Pose2D, horizon: float) -> int | None:
-        """Turn / tilt towards the cluster; None once facing it (on the action lattice)."""
-        xy = self.map.to_xy(cells)
-        heights = self.map.target_height()[cells[:, 0], cells[:, 1]]
-        z = float(np.nanmean(heights)) if np.any(np.isfinite(heights)) else 0.5
-        cx, cy = float(xy[:, 0].mean()), float(xy[:, 1].mean())
+    def _face(self, inst: GoalInstance, pose: Pose2D, horizon: float) -> int | None:
+        """Turn / tilt towards the instance; None once facing it (on the action lattice)."""
+        cx, cy = float(inst.centroid[0]), float(inst.centroid[1])
+        z = inst.target_height
         dx, dy = cx - pose.x, cy - pose.y
         yaw = round(math.degrees(math.atan2(dy, dx)) / self.rotate_deg) * self.rotate_deg
         dyaw = (yaw - pose.yaw + 180.0) % 360.0 - 180.0

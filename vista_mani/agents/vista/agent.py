@@ -155,7 +155,7 @@ class VistaPolicy(CowPolicy):
         inpaint_every: int = 8,
         imagine_steps: int = 8,
         paf_weights: str | None = None,
-        threshold: float | None = 0.9,
+        threshold: float | None = None,
         commonsense: bool = True,
         seed: int = 0,
         spin_steps: int = 12,

@@ -50,10 +50,9 @@ PUBLISHED_ROBOTHOR: dict[str, tuple[float, float]] = {
 }
 
 
-LEARNED_THRESHOLD = "0.9"
-"""The agent's stop/confidence threshold for the learned localizer, tuned on TRAIN episodes: the first
-36 of the objectnav train split gave SR 0.194 / 0.250 / 0.278 at 0.63 (the localizer's pixel-F1
-threshold) / 0.8 / 0.9 (runs/tune_learned_thr*)."""
+LEARNED = {"localizer": "learned"}
+"""The learned localizer (v2) at its own calibrated threshold: per-class thresholds chosen on held-out
+TRAIN apartments (`vista-mani train semantic`), so the agent needs no threshold option."""
 
 
 def baselines(clip_path: str | None, owl_path: str | None) -> list[PageAgent]:
@@ -69,15 +68,15 @@ def baselines(clip_path: str | None, owl_path: str | None) -> list[PageAgent]:
         ),
         PageAgent(
             "cow_learned",
-            "CoW + learned localizer (threshold 0.9)",
+            "CoW + learned localizer",
             "cow",
-            {"localizer": "learned", "threshold": LEARNED_THRESHOLD},
+            dict(LEARNED),
         ),
         PageAgent(
             "cow_learned_commonsense",
             "CoW + learned localizer + commonsense (ESC-style)",
             "cow",
-            {"localizer": "learned", "threshold": LEARNED_THRESHOLD, "commonsense": "true"},
+            {**LEARNED, "commonsense": "true"},
         ),
     ]
     for slug, label, loc, path, opt in (
@@ -123,8 +122,8 @@ def build_markdown(runs: Path, bls: list[PageAgent], on_n: int, lang_n: int) -> 
         f"`{runs}` (each `summary.json` next to its `episodes.jsonl`). SR and SPL in percent with 95 % "
         "bootstrap confidence intervals; `n` = episodes. Preset `cow` (224x224, 90 deg FOV, 250 steps). "
         "The first N episodes of each split are used (they interleave scenes and categories). "
-        "Thresholds: the learned localizer's pixel threshold was tuned on held-out train frames and "
-        "the agent's threshold for it (0.9) on 36 train episodes; CoW's published thresholds for the "
+        "Thresholds: the learned localizer's per-class thresholds were chosen on held-out train "
+        "apartments; CoW's published thresholds for the "
         "CLIP / OWL localizers; nothing was tuned on val. Agents or splits without a finished run "
         "show '-' or 'not run yet'.",
         "",

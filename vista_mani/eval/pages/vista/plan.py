@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from vista_mani.envs.scenes.splits import LANG_SPLITS
-from vista_mani.eval.pages.baselines import LEARNED_THRESHOLD
+from vista_mani.eval.pages.baselines import LEARNED
 from vista_mani.eval.pages.runs import PageAgent
 from vista_mani.paths import model_file
 
@@ -52,7 +52,7 @@ COW_LEARNED = PageAgent(
     "cow_learned",
     "CoW + learned localizer",
     "cow",
-    {"localizer": "learned", "threshold": LEARNED_THRESHOLD},
+    dict(LEARNED),
 )
 RANDOM = PageAgent("random", "random", "random")
 BASELINES = (
@@ -61,7 +61,7 @@ BASELINES = (
         "cow_learned_commonsense",
         "CoW + learned + commonsense (ESC-style)",
         "cow",
-        {"localizer": "learned", "threshold": LEARNED_THRESHOLD, "commonsense": "true"},
+        {**LEARNED, "commonsense": "true"},
     ),
     PageAgent("cow_gt", "CoW + ground-truth mask [privileged]", "cow", {"localizer": "gt"}),
     RANDOM,

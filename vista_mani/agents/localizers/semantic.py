@@ -1,0 +1,387 @@
+"""``learned``: the project's closed-set semantic segmenter (localizer v2), trained on the agent's own views.
+
+No pretrained vision weights can be downloaded here, so the localizer is a compact U-Net trained from
+scratch on frames rendered from the *train* apartments along the agents' own viewpoint distribution
+(exploration walks, goal approaches, close views; :mod:`vista_mani.offline.semantic_data`) with the
+scenes' exact instance masks, and with furniture, walls and floors recoloured per instance while
+training so that val's held-out palettes are not new (:mod:`vista_mani.offline.semantic_train`).
+
+Why closed-set: the fixed ObjectNav categories, the uncommon objects and the furniture types are
+known in advance; one softmax over them scores every class of every pixel in one pass and, unlike a
+sentence-embedding query, cannot call a bowl a mug and a mug at once. A Pasture description is
+*decomposed* instead of embedded (:mod:`.describe`): the category's mask, then colour and size of each
+connected component, then the spatial relations checked in 3-D against the furniture in view.
+
+Calibrated output: each class has its own threshold, tuned on held-out TRAIN apartments; relevance is
+the class probability mapped piecewise-linearly so that the class threshold lands at 0.5. An agent
+therefore uses one threshold (:attr:`SemanticLocalizer.threshold` = 0.5) whatever the goal is.
+
+Weights (``vista_mani/data/models/localizer_semantic.pt``, fp16) carry the network, the per-class
+thresholds and the vocabulary (class nouns, colour prototypes, size references, relation phrases).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from vista_mani.agents.localizers.base import Localizer, LocalizerError
+from vista_mani.paths import model_file
+
+WEIGHTS_FORMAT = "vista-mani-semantic-localizer"
+WEIGHTS_VERSION = 1
+_MEAN = (0.485, 0.456, 0.406)
+_STD = (0.229, 0.224, 0.225)
+CALIBRATED_THRESHOLD = 0.5
+
+
+def default_weights_path() -> Path:
+    """The shipped weights (package data)."""
+    return model_file("localizer_semantic.pt")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Network shape. ``image_size``: square input side (observations are area-resized to it); the
+    logits come out at half that side and are bilinearly upsampled to the observation."""
+
+    num_classes: int = 34
+    image_size: int = 160
+    enc_channels: tuple[int, ...] = (16, 32, 64, 128)
+    dec_channels: tuple[int, ...] = (64, 48, 32, 24)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ModelConfig:
+        known = {f.name for f in fields(cls)}
+        return cls(
+            **{k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items() if k in known}
+        )
+
+
+def _cbr(cin: int, cout: int, k: int = 3, stride: int = 1) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, k, stride=stride, padding=k // 2, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+    )
+
+
+class SemSegNet(nn.Module):
+    """U-Net: a stride-2 encoder (S/2 ... S/16) and a skip decoder back to S/2; logits (B, K, S/2, S/2)."""
+
+    def __init__(self, config: ModelConfig | None = None):
+        super().__init__()
+        self.config = cfg = config or ModelConfig()
+        c1, c2, c3, c4 = cfg.enc_channels
+        d4, d3, d2, d1 = cfg.dec_channels
+        self.enc = nn.ModuleList(
+            [
+                nn.Sequential(_cbr(3, c1, stride=2), _cbr(c1, c1)),
+                nn.Sequential(_cbr(c1, c2, stride=2), _cbr(c2, c2)),
+                nn.Sequential(_cbr(c2, c3, stride=2), _cbr(c3, c3)),
+                nn.Sequential(_cbr(c3, c4, stride=2), _cbr(c4, c4), _cbr(c4, c4)),
+            ]
+        )
+        self.dec4 = _cbr(c4, d4)
+        self.dec3 = _cbr(d4 + c3, d3)
+        self.dec2 = _cbr(d3 + c2, d2)
+        self.dec1 = nn.Sequential(_cbr(d2 + c1, d1), _cbr(d1, d1))
+        self.head = nn.Conv2d(d1, cfg.num_classes, 1)
+        self.register_buffer("mean", torch.tensor(_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(_STD).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """Logits of uint8-range float images (B, 3, S, S)."""
+        x = (images / 255.0 - self.mean) / self.std
+        feats = []
+        for stage in self.enc:
+            x = stage(x)
+            feats.append(x)
+        e1, e2, e3, e4 = feats
+
+        def up(t: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+            return F.interpolate(t, size=like.shape[-2:], mode="bilinear", align_corners=False)
+
+        x = self.dec4(e4)
+        x = self.dec3(torch.cat([up(x, e3), e3], 1))
+        x = self.dec2(torch.cat([up(x, e2), e2], 1))
+        x = self.dec1(torch.cat([up(x, e1), e1], 1))
+        return self.head(x)
+
+
+def resize_rgb(rgb: np.ndarray | torch.Tensor, size: int) -> torch.Tensor:
+    """(H, W, 3) or (B, H, W, 3) uint8 -> (B, 3, size, size) float in [0, 255], area-averaged (the data
+    generator stores frames through the same function)."""
+    x = torch.as_tensor(np.asarray(rgb)) if not isinstance(rgb, torch.Tensor) else rgb
+    if x.ndim == 3:
+        x = x[None]
+    x = x[..., :3].permute(0, 3, 1, 2).float()
+    if x.shape[-2:] != (size, size):
+        x = F.interpolate(x, size=(size, size), mode="area")
+    return x
+
+
+def calibrate(p: np.ndarray, threshold: float) -> np.ndarray:
+    """Map probability ``p`` piecewise-linearly so that ``threshold`` -> 0.5 (0 -> 0, 1 -> 1)."""
+    t = float(min(max(threshold, 1e-3), 1 - 1e-3))
+    p = np.asarray(p, dtype=np.float32)
+    return np.where(p < t, 0.5 * p / t, 0.5 + 0.5 * (p - t) / (1 - t)).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------- weights file
+def save_weights(
+    path: str | os.PathLike,
+    model: SemSegNet,
+    thresholds: dict[str, float],
+    vocabulary: dict[str, Any],
+    meta: dict[str, Any] | None = None,
+) -> int:
+    """Write fp16 weights, the config, per-class thresholds and the vocabulary; returns bytes."""
+    state = {
+        k: (v.detach().cpu().half() if v.is_floating_point() else v.detach().cpu())
+        for k, v in model.state_dict().items()
+    }
+    blob = {
+        "format": WEIGHTS_FORMAT,
+        "version": WEIGHTS_VERSION,
+        "config": {
+            k: list(v) if isinstance(v, tuple) else v for k, v in asdict(model.config).items()
+        },
+        "state_dict": state,
+        "thresholds": {k: float(v) for k, v in thresholds.items()},
+        "vocabulary": vocabulary,
+        "meta": dict(meta or {}),
+    }
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(blob, tmp)
+    os.replace(tmp, path)
+    return path.stat().st_size
+
+
+@dataclass
+class LoadedWeights:
+    model: SemSegNet
+    thresholds: dict[str, float]
+    vocabulary: dict[str, Any]
+    meta: dict[str, Any]
+
+    @property
+    def classes(self) -> list[str]:
+        return list(self.vocabulary["classes"])
+
+
+def load_weights(path: str | os.PathLike, device: str = "cpu") -> LoadedWeights:
+    """Load a file written by :func:`save_weights`; LocalizerError names a missing or bad file."""
+    path = Path(path)
+    if not path.is_file():
+        raise LocalizerError(
+            f"localizer 'learned': weights file {str(path)!r} does not exist (train one with "
+            "`vista-mani train semantic` or pass weights=PATH)"
+        )
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+        if not isinstance(blob, dict) or blob.get("format") != WEIGHTS_FORMAT:
+            raise ValueError("not a semantic-localizer weights file")
+        if int(blob.get("version", -1)) != WEIGHTS_VERSION:
+            raise ValueError(f"unsupported version {blob.get('version')!r}")
+        model = SemSegNet(ModelConfig.from_dict(blob["config"]))
+        model.load_state_dict(
+            {k: (v.float() if v.is_floating_point() else v) for k, v in blob["state_dict"].items()}
+        )
+        vocab = dict(blob["vocabulary"])
+        if len(vocab.get("classes", [])) != model.config.num_classes:
+            raise ValueError(
+                f"vocabulary has {len(vocab.get('classes', []))} classes, the head "
+                f"{model.config.num_classes}"
+            )
+        thresholds = {k: float(v) for k, v in blob["thresholds"].items()}
+    except LocalizerError:
+        raise
+    except Exception as e:  # corrupt pickle, wrong keys, shape mismatch ...
+        raise LocalizerError(
+            f"localizer 'learned': cannot load weights file {str(path)!r}: {type(e).__name__}: {e}"
+        ) from e
+    model.to(device).eval()
+    return LoadedWeights(model, thresholds, vocab, dict(blob.get("meta") or {}))
+
+
+# ----------------------------------------------------------------------------- geometry
+def pixel_points(depth: np.ndarray, intrinsics: np.ndarray, camera_pose: np.ndarray) -> np.ndarray:
+    """(H, W, 3) body-frame points (x forward, y left, z up from the floor) of every pixel; NaN where
+    the depth is 0. Pixel centres at u + 0.5, OpenCV z-depth (as :mod:`..nav.mapping`)."""
+    d = np.asarray(depth, dtype=np.float32)
+    if d.ndim == 3:
+        d = d[..., 0]
+    h, w = d.shape
+    K = np.asarray(intrinsics, dtype=np.float32)
+    T = np.asarray(camera_pose, dtype=np.float32)
+    u = (np.arange(w, dtype=np.float32) + 0.5 - K[0, 2]) / K[0, 0]
+    v = (np.arange(h, dtype=np.float32) + 0.5 - K[1, 2]) / K[1, 1]
+    cam = np.stack(np.broadcast_arrays(u[None, :] * d, v[:, None] * d, d), axis=-1)
+    pts = cam @ T[:3, :3].T + T[:3, 3]
+    pts[d <= 0] = np.nan
+    return pts
+
+
+# ----------------------------------------------------------------------------- localizer
+class SemanticLocalizer(Localizer):
+    """The closed-set localizer (see the module docstring).
+
+    Options: ``weights`` (path; default the shipped ``localizer_semantic.pt``), ``threshold`` (None =
+    0.5 on the calibrated output, i.e. each class's tuned threshold), ``describe`` (decompose
+    descriptions into category + attributes + relations; false = the category mask alone),
+    ``device``.
+    """
+
+    name = "learned"
+    privileged = False
+
+    def __init__(
+        self,
+        weights: str | None = None,
+        threshold: float | None = None,
+        describe: bool = True,
+        device: str = "cpu",
+    ) -> None:
+        path = Path(weights) if weights else default_weights_path()
+        loaded = load_weights(path, device)
+        self.weights_path = str(path)
+        self.model = loaded.model
+        self.meta = loaded.meta
+        self.classes = loaded.classes
+        self.class_thresholds = loaded.thresholds
+        self.vocabulary = loaded.vocabulary
+        self.device = torch.device(device)
+        self.image_size = self.model.config.image_size
+        self.threshold = float(CALIBRATED_THRESHOLD if threshold is None else threshold)
+        self.use_describe = bool(describe)
+        self._noun_class = _noun_table(self.vocabulary)
+        self.goal: str | None = None
+        self.goal_class: int | None = None
+        self.query = None
+        self.last_components: list = []
+        self._cache: tuple[np.ndarray, torch.Tensor] | None = None
+
+    # -------------------------------------------------------------- queries
+    def class_of(self, text: str) -> int | None:
+        """The class index a noun phrase names (longest noun match), or None."""
+        t = " " + re.sub(r"[^a-z0-9 ]+", " ", text.lower()) + " "
+        for noun, c in self._noun_class:
+            if f" {noun} " in t:
+                return c
+        return None
+
+    def reset(self, goal: str, task=None) -> None:
+        super().reset(goal, task)
+        from vista_mani.agents.localizers.describe import Vocabulary, parse_description
+
+        hint = getattr(task, "target_category", None)
+        self._vocab = getattr(self, "_vocab", None) or Vocabulary.from_dict(self.vocabulary)
+        if hint is not None and hint not in self.classes:
+            hint = None  # a category this head does not know: the text alone decides
+        self.query = parse_description(goal, self._vocab, category_hint=hint)
+        cat = self.query.category
+        self.goal_class = self.classes.index(cat) if cat in self.classes else self.class_of(goal)
+        self.last_components = []
+
+    # -------------------------------------------------------------- inference
+    def probabilities(self, rgb: np.ndarray) -> torch.Tensor:
+        """(K, S/2, S/2) softmax class probabilities of one frame. The last frame's are kept (with a
+        reference to the frame itself, so the identity test cannot alias a freed array): the goal,
+        the furniture nouns of the commonsense scorer and the captioner share one forward pass, and
+        so do the queries of a measurement."""
+        if self._cache is not None and self._cache[0] is rgb:
+            return self._cache[1]
+        with torch.inference_mode():
+            x = resize_rgb(rgb, self.image_size).to(self.device)
+            probs = torch.softmax(self.model(x)[0], dim=0)
+        self._cache = (rgb, probs)
+        return probs
+
+    def class_maps(self, rgb: np.ndarray, class_ids: Sequence[int]) -> np.ndarray:
+        """(len(class_ids), H, W) probabilities at the frame's resolution."""
+        h, w = rgb.shape[:2]
+        probs = self.probabilities(rgb)
+        sel = probs[list(class_ids)][None]
+        up = F.interpolate(sel, size=(h, w), mode="bilinear", align_corners=False)[0]
+        return up.cpu().numpy().astype(np.float32)
+
+    def _rgb(self, observation: dict) -> np.ndarray:
+        rgb = np.asarray(observation.get("rgb") if isinstance(observation, dict) else None)
+        if rgb.ndim != 3 or rgb.shape[2] < 3 or rgb.shape[0] < 1 or rgb.shape[1] < 1:
+            raise LocalizerError("localizer 'learned' needs observation['rgb'] as (H, W, 3) uint8")
+        return rgb
+
+    def relevance(self, observation: dict) -> np.ndarray:
+        if self.query is None:
+            raise LocalizerError("localizer 'learned': call reset(goal) before relevance()")
+        rgb = self._rgb(observation)
+        if self.goal_class is None:  # nothing in the vocabulary: no evidence rather than a guess
+            return np.zeros(rgb.shape[:2], np.float32)
+        name = self.classes[self.goal_class]
+        p = self.class_maps(rgb, [self.goal_class])[0]
+        needs = self.use_describe and (self.query.color or self.query.size or self.query.relations)
+        if needs and "depth" in observation and "intrinsics" in observation:
+            p = self._described(p, rgb, observation)
+        return calibrate(p, self.class_thresholds.get(name, 0.5))
+
+    def _described(self, p: np.ndarray, rgb: np.ndarray, observation: dict) -> np.ndarray:
+        """The category map with each connected component weighted by its attribute and relation
+        checks (:func:`.describe.describe_frame`; components keep their breakdown in
+        :attr:`last_components`). The class's own threshold marks a component's confident part."""
+        from vista_mani.agents.localizers.describe import DescribeConfig, describe_frame
+
+        if rgb.dtype != np.uint8:
+            rgb = np.clip(rgb, 0, 255).astype(np.uint8)
+        pts = pixel_points(
+            observation["depth"], observation["intrinsics"], observation["camera_pose"]
+        )
+        probs = self.class_maps(rgb, range(len(self.classes)))
+        thr = self.class_thresholds.get(self.classes[self.goal_class], 0.5)
+        out = describe_frame(
+            self.query,
+            probs,
+            self.classes,
+            rgb,
+            pts,
+            self._vocab,
+            DescribeConfig(prob_threshold=thr),
+        )
+        self.last_components = list(out.components)
+        return np.asarray(out.relevance, dtype=np.float32)
+
+    def relevance_many(self, observation: dict, texts: Sequence[str]) -> np.ndarray:
+        """(K, H, W) calibrated relevance of each noun phrase in ``texts`` (zeros for unknown ones)."""
+        rgb = self._rgb(observation)
+        out = np.zeros((len(texts),) + rgb.shape[:2], np.float32)
+        ids = [self.class_of(t) for t in texts]
+        known = [i for i, c in enumerate(ids) if c is not None]
+        if known:
+            maps = self.class_maps(rgb, [ids[i] for i in known])
+            for j, i in enumerate(known):
+                name = self.classes[ids[i]]
+                out[i] = calibrate(maps[j], self.class_thresholds.get(name, 0.5))
+        return out
+
+
+def _noun_table(vocabulary: dict) -> list[tuple[str, int]]:
+    """(lower-case noun, class index), longest nouns first; the class names themselves count too."""
+    classes = list(vocabulary["classes"])
+    rows: dict[str, int] = {}
+    for c, nouns in vocabulary.get("nouns", {}).items():
+        if c not in classes or c == "background":
+            continue
+        for n in list(nouns) + [re.sub(r"(?<!^)(?=[A-Z])", " ", c).replace("_", " ")]:
+            rows.setdefault(re.sub(r"[^a-z0-9 ]+", " ", n.lower()).strip(), classes.index(c))
+    return sorted(rows.items(), key=lambda kv: (-len(kv[0]), kv[0]))
