@@ -6,7 +6,7 @@ view), then times, per frame, in one run (so the ratios compare like with like o
 * ``learned`` (localizer v2) on a category goal + :meth:`GoalMap.update`: the ObjectNav step;
 * ``learned`` on a Pasture description (colour + relation: the decomposition path) + the goal map;
 * the goal map alone;
-* the old path for reference: ``learned_text`` (v1) + ``OccupancyMap.integrate_relevance``.
+* localizer v1 for reference: ``learned_text`` + the goal map.
 
 Prints the median and 90th-percentile milliseconds of each and the ratio of the ObjectNav and the
 description step to the 30 ms budget (``<= 1.0`` meets it).
@@ -72,7 +72,7 @@ def main() -> None:
     from vista_mani.agents.api import TaskSpec
     from vista_mani.agents.localizers.base import make_localizer
     from vista_mani.agents.nav.goal_map import GoalMap
-    from vista_mani.agents.nav.mapping import OccupancyMap, Pose2D
+    from vista_mani.agents.nav.mapping import Pose2D
 
     frames = render_frames(args.frames, args.scene_index)
     # body poses relative to the walk's start, as the agent's dead reckoning has them
@@ -87,23 +87,19 @@ def main() -> None:
     v1 = make_localizer("learned_text")
     results: dict[str, list[float]] = {}
 
-    def run(name, loc, goal, category, with_map=True, old=False):
+    def run(name, loc, goal, category, with_map=True):
         task = TaskSpec(
             "langobjectnav" if goal != category else "objectnav", category, goal, {}, "b"
         )
         if loc is not None:
-            loc.reset(goal if old else goal, task)
-        gm, om = GoalMap(), OccupancyMap()
+            loc.reset(goal, task)
+        gm = GoalMap()
         ts = []
         for t, f in enumerate(frames):
             obs = {k: f[k] for k in ("rgb", "depth", "intrinsics", "camera_pose", "horizon")}
             t0 = time.perf_counter()
             rel = loc.relevance(obs) if loc is not None else np.zeros(f["depth"].shape, np.float32)
-            if old:
-                om.integrate_relevance(
-                    rel, f["depth"], f["intrinsics"], f["camera_pose"], rel_pose(f["pose"]), 0.9
-                )
-            elif with_map:
+            if with_map:
                 gm.update(
                     rel,
                     f["depth"],
@@ -119,7 +115,7 @@ def main() -> None:
     run("objectnav: learned v2 + goal map", v2, "mug", "Mug")
     run("description: learned v2 + describe + goal map", v2, "the red mug on the table", "Mug")
     run("goal map alone", None, "mug", "Mug")
-    run("old: learned_text v1 + max-confidence map", v1, "mug", "Mug", old=True)
+    run("reference: learned_text v1 + goal map", v1, "mug", "Mug")
     print(f"{len(frames)} frames, 224x224, torch threads {torch.get_num_threads()}")
     for name, ts in results.items():
         print(f"{name:50s} median {np.median(ts):6.1f} ms  p90 {np.percentile(ts, 90):6.1f} ms")

@@ -153,25 +153,3 @@ def test_free_space_is_carved_between_camera_and_obstacle(box_world):
     assert m.unknown[cell(4.0, 1.0)]
     # behind the camera nothing is known
     assert m.unknown[cell(-1.0, 0.0)]
-
-
-def test_relevance_is_max_per_cell_and_returns_points(box_world):
-    w = box_world.BoxWorld(boxes=((1.0, -0.1, 0.0, 1.2, 0.1, 0.5),), target=0)
-    obs = w.observation(0.0, 0.0, 0.0)
-    frame = (obs["depth"], obs["intrinsics"], obs["camera_pose"], Pose2D())
-    rel = obs["target_mask"].astype(np.float32) * 0.7
-    m = OccupancyMap(MapConfig(size_m=8.0))
-    pts = m.integrate_relevance(rel, *frame, 0.5)
-    assert len(pts) == int(obs["target_mask"].sum()) > 0
-    # the box's near face and top
-    assert np.all((pts[:, 0] > 0.99) & (pts[:, 0] < 1.21) & (pts[:, 2] < 0.51))
-    assert np.isclose(m.confidence.max(), 0.7)
-    m.integrate_relevance(rel * (0.9 / 0.7), *frame, 0.5)
-    m.integrate_relevance(rel, *frame, 0.5)
-    assert np.isclose(m.confidence.max(), 0.9)
-    h = m.target_height()[m.confidence > 0]
-    assert np.all((h >= 0) & (h <= 0.51))
-    # below threshold: nothing stored
-    m2 = OccupancyMap(MapConfig(size_m=8.0))
-    assert len(m2.integrate_relevance(rel * 0.5, *frame, 0.5)) == 0
-    assert m2.confidence.max() == 0

@@ -167,26 +167,37 @@ def quick_iou(model: SemSegNet, rgb: np.ndarray, lab: np.ndarray, n_obj: int) ->
 
 
 def threshold_stats(model: SemSegNet, rgb: np.ndarray, lab_full: np.ndarray, classes: list[str]):
-    """Per class and threshold, at the agent's 224x224: TP / FP / FN pixels and absent-frame firings."""
+    """Per class and threshold, at the agent's 224x224: TP / FP / FN pixels and absent-frame firings.
+
+    One pass of histograms: each probability falls in the bin of the highest threshold it reaches,
+    so reverse cumulative sums give the counts at every threshold at once."""
     k, nt = len(classes), len(THRESHOLDS)
     tp, fp, fn = np.zeros((k, nt)), np.zeros((k, nt)), np.zeros((k, nt))
     fired, absent = np.zeros((k, nt)), np.zeros(k)
-    thr = torch.tensor(THRESHOLDS, dtype=torch.float32)
+    edges = torch.tensor(THRESHOLDS, dtype=torch.float32)
     size = lab_full.shape[-1]
     for i, probs in predict(model, rgb, out_size=size, batch=8):
         t = torch.from_numpy(lab_full[i : i + len(probs)]).long()
+        b = len(probs)
+        # bin j + 1 = reaches THRESHOLDS[j] but not THRESHOLDS[j + 1]; bin 0 = below all
+        bins = torch.bucketize(probs[:, 1:].contiguous(), edges, right=True)  # (B, K-1, s, s)
         for c in range(1, k):
-            p = probs[:, c]  # (B, s, s)
-            gt = t == c
-            above = p[..., None] >= thr  # (B, s, s, T)
-            npos = gt.sum((1, 2))
-            tp[c] += (above & gt[..., None]).sum((0, 1, 2)).numpy()
-            fp[c] += (above & ~gt[..., None]).sum((0, 1, 2)).numpy()
-            fn[c] += (~above & gt[..., None]).sum((0, 1, 2)).numpy()
-            a = npos == 0
+            bc, gt = bins[:, c - 1], t == c
+            pos = torch.bincount(bc[gt], minlength=nt + 1).numpy()[1:]
+            neg = torch.bincount(bc[~gt], minlength=nt + 1).numpy()[1:]
+            at_pos = np.cumsum(pos[::-1])[::-1]  # pixels >= THRESHOLDS[j]
+            tp[c] += at_pos
+            fn[c] += pos.sum() + float((bc[gt] == 0).sum()) - at_pos
+            fp[c] += np.cumsum(neg[::-1])[::-1]
+            a = ~gt.reshape(b, -1).any(1)
             absent[c] += float(a.sum())
             if a.any():
-                fired[c] += (above[a].sum((1, 2)) >= MIN_PIXELS).sum(0).numpy()
+                fb = bc[a].reshape(int(a.sum()), -1)
+                off = torch.arange(len(fb))[:, None] * (nt + 1)
+                h = torch.bincount((fb + off).ravel(), minlength=len(fb) * (nt + 1))
+                h = h.reshape(len(fb), nt + 1)[:, 1:].numpy()
+                per_thr = np.cumsum(h[:, ::-1], axis=1)[:, ::-1]
+                fired[c] += (per_thr >= MIN_PIXELS).sum(0)
     return {"tp": tp, "fp": fp, "fn": fn, "fired": fired, "absent": absent}
 
 
@@ -223,6 +234,15 @@ def full_labels(data: dict, frames: np.ndarray, size: int) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- training
+def _portable(path: str) -> str:
+    """A path inside the working tree as a relative one (cards must not name this machine's folders)."""
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict:
     """Train, choose per-class thresholds on held-out train apartments, ship weights and card."""
     rng, work = start_run(cfg)
@@ -278,11 +298,11 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     size = save_weights(cfg.out, model, thresholds, manifest["vocabulary"], meta)
     card = {
         "model": "semantic localizer v2: closed-set U-Net over the agent's views (34 classes)",
-        "weights": str(cfg.out),
+        "weights": _portable(cfg.out),
         "weights_bytes": size,
         "parameters": int(sum(p.numel() for p in model.parameters())),
         "model_config": asdict(mcfg),
-        "train_config": asdict(cfg),
+        "train_config": {**asdict(cfg), "out": _portable(cfg.out)},
         "data": {
             "dir": str(cfg.data),
             "manifest_hash": manifest.get("hash"),

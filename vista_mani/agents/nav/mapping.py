@@ -175,13 +175,12 @@ def body_to_map(points: np.ndarray, pose: Pose2D) -> np.ndarray:
 
 
 class OccupancyMap:
-    """Occupied / free / explored grid plus per-cell target confidence, in the start frame.
+    """Occupied / free / explored grid in the start frame (goal evidence lives in
+    :mod:`.goal_map`).
 
     Arrays (``n x n``, row = y, col = x): ``occ_hits`` (obstacle points seen per cell), ``free``
     (floor seen or carved), ``blocked`` (cells marked in front of failed moves), ``visited`` (cells
-    the agent's centre has been in: navigable for certain), ``confidence``
-    (max localizer confidence of the points that fell in the cell), ``target_height`` (mean height of
-    those points, for tilting the camera).
+    the agent's centre has been in: navigable for certain).
     """
 
     def __init__(self, config: MapConfig | None = None) -> None:
@@ -194,9 +193,6 @@ class OccupancyMap:
         self.free = np.zeros((n, n), dtype=bool)
         self.blocked = np.zeros((n, n), dtype=bool)
         self.visited = np.zeros((n, n), dtype=bool)
-        self.confidence = np.zeros((n, n), dtype=np.float32)
-        self._height_sum = np.zeros((n, n), dtype=np.float32)
-        self._height_n = np.zeros((n, n), dtype=np.int32)
         self.bbox = [n, n, -1, -1]  # r0, c0, r1, c1 of everything observed (inclusive)
 
     # ------------------------------------------------------------- coordinates
@@ -344,44 +340,6 @@ class OccupancyMap:
             self.free[r_lo:r_hi, q_lo:q_hi] |= carve
             rr, qq = np.nonzero(carve)
             self._grow_bbox(np.stack([rr + r_lo, qq + q_lo], axis=1))
-
-    def integrate_relevance(
-        self,
-        relevance: np.ndarray,
-        depth: np.ndarray,
-        intrinsics: np.ndarray,
-        camera_pose: np.ndarray,
-        pose: Pose2D,
-        threshold: float,
-    ) -> np.ndarray:
-        """Back-project pixels with relevance >= ``threshold`` into the map (per-cell max confidence).
-
-        Every such pixel is used (no stride: small targets are only a few pixels). Returns the map
-        points (N, 3) of those pixels, so the caller can judge distances in the current frame.
-        """
-        rel = np.asarray(relevance, dtype=np.float32)
-        mask = rel >= threshold
-        if not np.any(mask):
-            return np.zeros((0, 3))
-        body, pix = backproject(depth, intrinsics, camera_pose, stride=1, mask=mask)
-        if len(body) == 0:
-            return np.zeros((0, 3))
-        pts = body_to_map(body, pose)
-        conf = rel[pix[:, 0], pix[:, 1]]
-        rc = self.to_cell(pts[:, :2])
-        ok = self.inside(rc)
-        r, c = rc[ok, 0], rc[ok, 1]
-        np.maximum.at(self.confidence, (r, c), conf[ok])
-        np.add.at(self._height_sum, (r, c), pts[ok, 2].astype(np.float32))
-        np.add.at(self._height_n, (r, c), 1)
-        return pts
-
-    def target_height(self) -> np.ndarray:
-        """Mean height (m) of the confident points per cell (NaN where none fell)."""
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(
-                self._height_n > 0, self._height_sum / np.maximum(self._height_n, 1), np.nan
-            )
 
     def mark_blocked_ahead(
         self, pose: Pose2D, distance: float = 0.3, half_width: float = 0.1

@@ -24,7 +24,6 @@ import sys
 from pathlib import Path
 
 from vista_mani.envs.scenes.splits import LANG_SPLITS
-from vista_mani.eval.pages.models import replay_command
 from vista_mani.eval.pages.runs import PageAgent, check_only, evaluate_run, read_summary
 from vista_mani.eval.pages.tables import (
     format_ci,
@@ -215,49 +214,58 @@ def build_markdown(runs: Path, bls: list[PageAgent], on_n: int, lang_n: int) -> 
 
 
 def _learned_card() -> list[str]:
-    """The learned localizer's mask quality on val frames, from its shipped model card."""
-    card_path = model_file("localizer_learned.json")
+    """Localizer v2's mask quality on val frames (its measurement file) and how to rebuild it."""
+    card_path = model_file("localizer_semantic.json")
+    meas_path = model_file("localizer_measurements.json")
     if not card_path.exists():
         return []
     card = json.loads(card_path.read_text())
-    val = card.get("val") or {}
     lines = [
-        "## The learned localizer (mask quality on val frames)",
+        "## The learned localizer (v2, mask quality on val frames)",
         "",
-        f"From its model card (`vista_mani/data/models/localizer_learned.json`): {card.get('parameters')} "
-        f"parameters, {card.get('weights_bytes', 0) / 1e6:.2f} MB, trained {card.get('steps')} steps "
-        f"({card.get('stop')}), threshold {card.get('threshold')} tuned on held-out TRAIN apartments; "
-        f"{val.get('frames', '?')} frames of the 15 val apartments (`vista-mani results localizer`).",
+        f"From its model card (`vista_mani/data/models/localizer_semantic.json`): "
+        f"{card.get('parameters')} parameters, {card.get('weights_bytes', 0) / 1e6:.2f} MB, trained "
+        f"{card.get('steps')} steps (best {card.get('best_step')}, {card.get('stop')}) on "
+        f"{card.get('data', {}).get('train_frames')} agent-view frames of train apartments; per-class "
+        "thresholds chosen on held-out TRAIN apartments.",
         "",
     ]
-    lines += markdown_table(
-        ["query", "n", "IoU"],
-        (
-            [k, val[k]["n"], f"{val[k]['iou']:.3f}"]
-            for k in ("category", "furniture", "description", "uncommon")
-            if k in val
-        ),
-    )
-    if "mean_iou" in val:
-        lines.append(
-            f"| all positives | | {val['mean_iou']:.3f} (pixel F1 {val.get('pixel_f1', 0):.3f}) |"
+    if meas_path.exists():
+        m = json.loads(meas_path.read_text())
+        o = m["overall"]
+
+        def f3(x) -> str:
+            return "-" if x is None else f"{x:.3f}"
+
+        lines += [
+            f"Measured by `vista-mani results localizer` on {m['provenance'].get('frames', '?')} "
+            "val frames drawn from the agent's viewpoint distribution (full page: "
+            "`docs/localizer.md`): mean IoU over the 12 ObjectNav categories "
+            f"{f3(o['mean_iou'])}, absent-object false positives (>= 10 pixels fire, object not in "
+            f"view) {100 * (o['absent_fpr'] or 0):.1f} %; Pasture descriptions mean IoU "
+            f"{f3(o['description_mean_iou'])}.",
+            "",
+        ]
+        lines += markdown_table(
+            ["Pasture split", "IoU", "precision", "recall", "absent FP rate"],
+            (
+                [
+                    k,
+                    f3(v.get("iou")),
+                    f3(v.get("precision")),
+                    f3(v.get("recall")),
+                    f3(v.get("absent_fpr")),
+                ]
+                for k, v in m["pasture"].items()
+            ),
         )
-    neg = val.get("negative")
-    if neg:
-        lines += [
-            "",
-            f"Absent-object queries that still mark >= 10 pixels: {100 * neg['fpr']:.1f} % "
-            f"(n = {neg['n']}).",
-        ]
-    if card.get("train_config"):
-        lines += [
-            "",
-            "Reproduce the shipped weights (`vista-mani data localizer` first; training is "
-            "deterministic for a seed and thread count, and this command replays the time-limited "
-            "run with the same schedule):",
-            "",
-            f"    {replay_command('localizer', card)}",
-        ]
+    lines += [
+        "",
+        "Reproduce the shipped weights (`vista-mani data semantic` first; training is deterministic "
+        "for a seed and thread count):",
+        "",
+        f"    {card.get('reproduce', 'vista-mani train semantic')}",
+    ]
     return lines + [""]
 
 

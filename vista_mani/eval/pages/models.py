@@ -40,7 +40,8 @@ def _card(name: str) -> dict:
 
 
 def write_models_md(path: str | Path, res: dict) -> str:
-    loc, dif, paf = (
+    sem, loc, dif, paf = (
+        _card("localizer_semantic.json"),
         _card("localizer_learned.json"),
         _card("imagination_diffusion.json"),
         _card("paf.json"),
@@ -59,7 +60,8 @@ def write_models_md(path: str | Path, res: dict) -> str:
         ),
     ]
     for label, c, cmd in (
-        ("learned localizer", loc, "train localizer"),
+        ("localizer v2 (`learned`)", sem, "train semantic"),
+        ("localizer v1 (`learned_text`)", loc, "train localizer"),
         ("diffusion imaginer", dif, "train imagination"),
         ("Perceptual Alignment Filter", paf, "train paf"),
     ):
@@ -232,10 +234,21 @@ def write_models_md(path: str | Path, res: dict) -> str:
                 "small imaginer renders it recognisably (see the scores above)."
             )
         lines += [verdict, "", "![contact sheet](imagination_contact_sheet.png)", ""]
+    if sem:
+        lines += [
+            "## Localizer v2 (`localizer=learned`, CoW and VISTA)",
+            "",
+            f"Closed-set U-Net over {sem['model_config']['num_classes']} classes (background, 12 "
+            "ObjectNav categories, 12 uncommon objects, 9 furniture types), "
+            f"{sem['parameters']:,} parameters, per-class thresholds chosen on held-out TRAIN "
+            "apartments; Pasture descriptions decomposed into category + colour + size + relations. "
+            "Val measurements: docs/localizer.md and docs/baselines.md.",
+            "",
+        ]
     if loc:
         v = loc.get("val", {})
         lines += [
-            "## Learned localizer (CoW baseline, `localizer=learned`)",
+            "## Localizer v1 (`localizer=learned_text`)",
             "",
             f"FiLM-conditioned U-Net over MiniLM embeddings, {loc['parameters']:,} parameters, "
             f"threshold {loc['threshold']}; val IoU {format_number(v.get('mean_iou'), 3)}, absent-object false "
