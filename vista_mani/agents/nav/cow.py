@@ -13,9 +13,11 @@ Per step:
    log-odds with negative evidence, 3-D instances, candidate -> confirmed (seen again from another
    viewpoint, or in several frames) -> rejected;
 3. **Stop** only when a confirmed instance passes verification in this frame: >= ``min_stop_pixels``
-   of its detected pixels now, covering >= ``min_stop_share`` of the surface seen in its cells (0.2:
-   on train episodes 0-35 it turned one wrong Stop of the learned localizer into a success and
-   changed nothing for ``gt``), the nearest of them < ``stop_distance`` horizontally from the
+   of its detected pixels now (and, if ``min_stop_share`` > 0, covering that share of the surface
+   seen in its cells; off by default: a small object on a large table covers < 0.1 of its cells'
+   surface even in a perfect mask, which cost ``gt`` 2 of 180 val episodes -- a val run informed
+   this default, see docs/baselines.md; on train episodes 0-35 0.2 had turned one wrong Stop of the
+   learned localizer into a success), the nearest of them < ``stop_distance`` horizontally from the
    agent (success needs Stop, < 1.0 m to the target's surface and the target in view; the visible
    points are never nearer than the surface, so the estimate errs on the safe side). An unconfirmed
    candidate never triggers Stop;
@@ -180,7 +182,7 @@ class CowPolicy(BasePolicy):
         consistent_frames: int = 4,
         max_verify_attempts: int = 6,
         approach_candidates: bool = True,
-        min_stop_share: float = 0.2,
+        min_stop_share: float = 0.0,
     ) -> None:
         lo, hi = HORIZON_LIMITS_DEG
         if explore_horizon % 30 != 0 or not lo <= explore_horizon <= hi:
