@@ -25,3 +25,14 @@ def splits_hash(splits: dict[str, dict]) -> str:
     return hashlib.sha256(
         "".join(splits[s]["sha256"] for s in sorted(splits)).encode()
     ).hexdigest()[:16]
+
+
+def portable_path(path: str | Path | None) -> str | None:
+    """``path`` relative to the working directory when it lies inside it: model cards and results
+    files must not name this machine's folders."""
+    if not path:
+        return None if path is None else str(path)
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)

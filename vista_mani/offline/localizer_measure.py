@@ -39,7 +39,7 @@ import numpy as np
 
 from vista_mani.eval.pages.tables import format_number, format_percent, markdown_table
 from vista_mani.offline import semantic_data as sd
-from vista_mani.offline.files import sha256
+from vista_mani.offline.files import portable_path, sha256
 from vista_mani.paths import PACKAGE_DIR, model_file
 
 SCHEMA_VERSION = 1
@@ -318,7 +318,7 @@ def measure(cfg: MeasureConfig, argv: list[str] | None = None) -> dict:
         "localizer": cfg.localizer,
         "options": options,
         "weights": {
-            "path": _portable(weights_path),
+            "path": portable_path(weights_path),
             "sha256": sha256(weights_path)
             if weights_path and Path(weights_path).is_file()
             else None,
@@ -343,16 +343,6 @@ def measure(cfg: MeasureConfig, argv: list[str] | None = None) -> dict:
     return {"schema_version": SCHEMA_VERSION, "kind": KIND, "provenance": provenance} | results(
         tally
     )
-
-
-def _portable(path: str | None) -> str | None:
-    """A path inside the working tree as a relative one (results must not name this machine)."""
-    if not path:
-        return path
-    try:
-        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return str(path)
 
 
 def results(tally: Tally) -> dict:

@@ -354,10 +354,8 @@ def vocabulary(train_stats: dict) -> dict:
     }
 
 
-def load_data(path: str | Path) -> dict[str, np.ndarray]:
-    """Load ``<split>.npz`` into memory (a dict of arrays)."""
-    with np.load(path, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
+load_data = LD.load_data
+"""Load ``<split>.npz`` into memory (the text localizer's loader: same npz layout rules)."""
 
 
 def labels(data: dict[str, np.ndarray], frames: np.ndarray | None = None) -> np.ndarray:

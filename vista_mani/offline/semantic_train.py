@@ -37,6 +37,7 @@ from vista_mani.agents.localizers.semantic import (
     save_weights,
 )
 from vista_mani.offline import semantic_data as sd
+from vista_mani.offline.files import portable_path
 from vista_mani.offline.train_loop import TrainLoop, start_run
 
 THRESHOLDS = np.round(np.arange(0.05, 0.96, 0.025), 3)
@@ -234,15 +235,6 @@ def full_labels(data: dict, frames: np.ndarray, size: int) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- training
-def _portable(path: str) -> str:
-    """A path inside the working tree as a relative one (cards must not name this machine's folders)."""
-    p = Path(path).resolve()
-    try:
-        return str(p.relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return str(path)
-
-
 def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict:
     """Train, choose per-class thresholds on held-out train apartments, ship weights and card."""
     rng, work = start_run(cfg)
@@ -298,11 +290,11 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     size = save_weights(cfg.out, model, thresholds, manifest["vocabulary"], meta)
     card = {
         "model": "semantic localizer v2: closed-set U-Net over the agent's views (34 classes)",
-        "weights": _portable(cfg.out),
+        "weights": portable_path(cfg.out),
         "weights_bytes": size,
         "parameters": int(sum(p.numel() for p in model.parameters())),
         "model_config": asdict(mcfg),
-        "train_config": {**asdict(cfg), "out": _portable(cfg.out)},
+        "train_config": {**asdict(cfg), "out": portable_path(cfg.out)},
         "data": {
             "dir": str(cfg.data),
             "manifest_hash": manifest.get("hash"),

@@ -23,7 +23,6 @@ thresholds and the vocabulary (class nouns, colour prototypes, size references, 
 from __future__ import annotations
 
 import os
-import re
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -35,12 +34,17 @@ import torch.nn.functional as F
 from torch import nn
 
 from vista_mani.agents.localizers.base import Localizer, LocalizerError
+from vista_mani.agents.localizers.describe import (
+    DescribeConfig,
+    Vocabulary,
+    describe_frame,
+    parse_description,
+)
+from vista_mani.agents.localizers.learned import _MEAN, _STD, _cbr, resize_rgb
 from vista_mani.paths import model_file
 
 WEIGHTS_FORMAT = "vista-mani-semantic-localizer"
 WEIGHTS_VERSION = 1
-_MEAN = (0.485, 0.456, 0.406)
-_STD = (0.229, 0.224, 0.225)
 CALIBRATED_THRESHOLD = 0.5
 
 
@@ -65,14 +69,6 @@ class ModelConfig:
         return cls(
             **{k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items() if k in known}
         )
-
-
-def _cbr(cin: int, cout: int, k: int = 3, stride: int = 1) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Conv2d(cin, cout, k, stride=stride, padding=k // 2, bias=False),
-        nn.BatchNorm2d(cout),
-        nn.ReLU(inplace=True),
-    )
 
 
 class SemSegNet(nn.Module):
@@ -116,18 +112,6 @@ class SemSegNet(nn.Module):
         x = self.dec2(torch.cat([up(x, e2), e2], 1))
         x = self.dec1(torch.cat([up(x, e1), e1], 1))
         return self.head(x)
-
-
-def resize_rgb(rgb: np.ndarray | torch.Tensor, size: int) -> torch.Tensor:
-    """(H, W, 3) or (B, H, W, 3) uint8 -> (B, 3, size, size) float in [0, 255], area-averaged (the data
-    generator stores frames through the same function)."""
-    x = torch.as_tensor(np.asarray(rgb)) if not isinstance(rgb, torch.Tensor) else rgb
-    if x.ndim == 3:
-        x = x[None]
-    x = x[..., :3].permute(0, 3, 1, 2).float()
-    if x.shape[-2:] != (size, size):
-        x = F.interpolate(x, size=(size, size), mode="area")
-    return x
 
 
 def calibrate(p: np.ndarray, threshold: float) -> np.ndarray:
@@ -266,7 +250,7 @@ class SemanticLocalizer(Localizer):
         self.image_size = self.model.config.image_size
         self.threshold = float(CALIBRATED_THRESHOLD if threshold is None else threshold)
         self.use_describe = bool(describe)
-        self._noun_class = _noun_table(self.vocabulary)
+        self._vocab = Vocabulary.from_dict(self.vocabulary)
         self.goal: str | None = None
         self.goal_class: int | None = None
         self.query = None
@@ -275,24 +259,18 @@ class SemanticLocalizer(Localizer):
 
     # -------------------------------------------------------------- queries
     def class_of(self, text: str) -> int | None:
-        """The class index a noun phrase names (longest noun match), or None."""
-        t = " " + re.sub(r"[^a-z0-9 ]+", " ", text.lower()) + " "
-        for noun, c in self._noun_class:
-            if f" {noun} " in t:
-                return c
-        return None
+        """The class index a noun phrase names (the description parser's longest noun match)."""
+        cat = parse_description(text, self._vocab).category
+        return self.classes.index(cat) if cat in self.classes else None
 
     def reset(self, goal: str, task=None) -> None:
         super().reset(goal, task)
-        from vista_mani.agents.localizers.describe import Vocabulary, parse_description
-
         hint = getattr(task, "target_category", None)
-        self._vocab = getattr(self, "_vocab", None) or Vocabulary.from_dict(self.vocabulary)
         if hint is not None and hint not in self.classes:
             hint = None  # a category this head does not know: the text alone decides
         self.query = parse_description(goal, self._vocab, category_hint=hint)
         cat = self.query.category
-        self.goal_class = self.classes.index(cat) if cat in self.classes else self.class_of(goal)
+        self.goal_class = self.classes.index(cat) if cat in self.classes else None
         self.last_components = []
 
     # -------------------------------------------------------------- inference
@@ -340,8 +318,6 @@ class SemanticLocalizer(Localizer):
         """The category map with each connected component weighted by its attribute and relation
         checks (:func:`.describe.describe_frame`; components keep their breakdown in
         :attr:`last_components`). The class's own threshold marks a component's confident part."""
-        from vista_mani.agents.localizers.describe import DescribeConfig, describe_frame
-
         if rgb.dtype != np.uint8:
             rgb = np.clip(rgb, 0, 255).astype(np.uint8)
         pts = pixel_points(
@@ -373,15 +349,3 @@ class SemanticLocalizer(Localizer):
                 name = self.classes[ids[i]]
                 out[i] = calibrate(maps[j], self.class_thresholds.get(name, 0.5))
         return out
-
-
-def _noun_table(vocabulary: dict) -> list[tuple[str, int]]:
-    """(lower-case noun, class index), longest nouns first; the class names themselves count too."""
-    classes = list(vocabulary["classes"])
-    rows: dict[str, int] = {}
-    for c, nouns in vocabulary.get("nouns", {}).items():
-        if c not in classes or c == "background":
-            continue
-        for n in list(nouns) + [re.sub(r"(?<!^)(?=[A-Z])", " ", c).replace("_", " ")]:
-            rows.setdefault(re.sub(r"[^a-z0-9 ]+", " ", n.lower()).strip(), classes.index(c))
-    return sorted(rows.items(), key=lambda kv: (-len(kv[0]), kv[0]))

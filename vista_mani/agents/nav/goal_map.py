@@ -58,7 +58,14 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from scipy import ndimage
 
-from vista_mani.agents.nav.mapping import Pose2D, backproject, body_to_map
+from vista_mani.agents.nav.mapping import (
+    Pose2D,
+    backproject,
+    body_to_map,
+    cell_to_xy,
+    grid_origin,
+    xy_to_cell,
+)
 
 CANDIDATE, CONFIRMED, REJECTED = "candidate", "confirmed", "rejected"
 _EIGHT = np.ones((3, 3), dtype=bool)
@@ -212,7 +219,7 @@ class GoalMap:
         n = self.config.n
         self.n = n
         cs = self.config.cell_size
-        self.origin = (-(n // 2 + 0.5) * cs, -(n // 2 + 0.5) * cs)
+        self.origin = grid_origin(n, cs)
         self.logodds = np.zeros((n, n), dtype=np.float32)
         self._hsum = np.zeros(n * n, dtype=np.float64)  # detected heights per cell (flat)
         self._hn = np.zeros(n * n, dtype=np.int64)
@@ -227,20 +234,11 @@ class GoalMap:
     # ------------------------------------------------------------- coordinates
     def to_cell(self, xy: np.ndarray) -> np.ndarray:
         """Metres (..., 2) -> goal-grid (row, col) (..., 2); may lie outside the grid."""
-        xy = np.asarray(xy, dtype=np.float64)
-        cs = self.config.cell_size
-        col = np.floor((xy[..., 0] - self.origin[0]) / cs).astype(np.int64)
-        row = np.floor((xy[..., 1] - self.origin[1]) / cs).astype(np.int64)
-        return np.stack([row, col], axis=-1)
+        return xy_to_cell(xy, self.origin, self.config.cell_size)
 
     def to_xy(self, rc: np.ndarray) -> np.ndarray:
         """Goal-grid (row, col) (..., 2) -> metres of the cell centre (..., 2)."""
-        rc = np.asarray(rc, dtype=np.float64)
-        cs = self.config.cell_size
-        return np.stack(
-            [self.origin[0] + (rc[..., 1] + 0.5) * cs, self.origin[1] + (rc[..., 0] + 0.5) * cs],
-            axis=-1,
-        )
+        return cell_to_xy(rc, self.origin, self.config.cell_size)
 
     def _flat(self, xy: np.ndarray) -> np.ndarray:
         """Flat cell index of each point (N,), -1 outside the grid."""

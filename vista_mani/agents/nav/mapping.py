@@ -174,6 +174,28 @@ def body_to_map(points: np.ndarray, pose: Pose2D) -> np.ndarray:
     return out
 
 
+def grid_origin(n: int, cell_size: float) -> tuple[float, float]:
+    """Map metres of the corner of an ``n x n`` grid whose centre cell holds the start (0, 0)."""
+    return (-(n // 2 + 0.5) * cell_size, -(n // 2 + 0.5) * cell_size)
+
+
+def xy_to_cell(xy: np.ndarray, origin: tuple[float, float], cell_size: float) -> np.ndarray:
+    """Map metres (..., 2) -> integer (row, col) (..., 2) of a grid at ``origin``; may lie outside."""
+    xy = np.asarray(xy, dtype=np.float64)
+    col = np.floor((xy[..., 0] - origin[0]) / cell_size).astype(np.int64)
+    row = np.floor((xy[..., 1] - origin[1]) / cell_size).astype(np.int64)
+    return np.stack([row, col], axis=-1)
+
+
+def cell_to_xy(rc: np.ndarray, origin: tuple[float, float], cell_size: float) -> np.ndarray:
+    """Cell (row, col) (..., 2) -> map metres of the cell centre (..., 2)."""
+    rc = np.asarray(rc, dtype=np.float64)
+    return np.stack(
+        [origin[0] + (rc[..., 1] + 0.5) * cell_size, origin[1] + (rc[..., 0] + 0.5) * cell_size],
+        axis=-1,
+    )
+
+
 class OccupancyMap:
     """Occupied / free / explored grid in the start frame (goal evidence lives in
     :mod:`.goal_map`).
@@ -188,7 +210,7 @@ class OccupancyMap:
         n = self.config.n
         self.n = n
         cs = self.config.cell_size
-        self.origin = (-(n // 2 + 0.5) * cs, -(n // 2 + 0.5) * cs)
+        self.origin = grid_origin(n, cs)
         self.occ_hits = np.zeros((n, n), dtype=np.int32)
         self.free = np.zeros((n, n), dtype=bool)
         self.blocked = np.zeros((n, n), dtype=bool)
@@ -198,20 +220,11 @@ class OccupancyMap:
     # ------------------------------------------------------------- coordinates
     def to_cell(self, xy: np.ndarray) -> np.ndarray:
         """Map metres (..., 2) -> integer (row, col) (..., 2); may lie outside the grid."""
-        xy = np.asarray(xy, dtype=np.float64)
-        cs = self.config.cell_size
-        col = np.floor((xy[..., 0] - self.origin[0]) / cs).astype(np.int64)
-        row = np.floor((xy[..., 1] - self.origin[1]) / cs).astype(np.int64)
-        return np.stack([row, col], axis=-1)
+        return xy_to_cell(xy, self.origin, self.config.cell_size)
 
     def to_xy(self, rc: np.ndarray) -> np.ndarray:
         """Cell (row, col) (..., 2) -> map metres of the cell centre (..., 2)."""
-        rc = np.asarray(rc, dtype=np.float64)
-        cs = self.config.cell_size
-        return np.stack(
-            [self.origin[0] + (rc[..., 1] + 0.5) * cs, self.origin[1] + (rc[..., 0] + 0.5) * cs],
-            axis=-1,
-        )
+        return cell_to_xy(rc, self.origin, self.config.cell_size)
 
     def inside(self, rc: np.ndarray) -> np.ndarray:
         rc = np.asarray(rc)
