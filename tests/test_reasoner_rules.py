@@ -43,3 +43,77 @@ def test_goal_grounding_of_route_instructions():
             assert "empty" in str(e)
         else:
             raise AssertionError("an empty instruction must raise")
+
+
+def _stop(agreement: float, memory: float = -1.0, attempts: int = 0) -> ReasoningInput:
+    stop = Candidate(
+        "STOP",
+        "stop",
+        (("agreement", agreement), ("memory", memory), ("attempts", float(attempts))),
+        kind="stop",
+    )
+    closer = Candidate("CLOSER", "look closer", (), kind="closer")
+    return ReasoningInput(instruction="mug", candidates=(stop, closer), decision="stop")
+
+
+def test_stop_happens_only_when_stage_two_accepts():
+    r = RulesReasoner()
+    assert r.reason(_stop(0.8)).choice == "STOP"
+    low = r.reason(_stop(0.0))
+    assert low.choice == "CLOSER" and low.verdicts["STOP"] == "closer"
+    # after the closer looks: a filter that still sees nothing rejects, a lukewarm one accepts
+    assert r.reason(_stop(0.0, attempts=2)).verdicts["STOP"] == "reject"
+    assert r.reason(_stop(0.2, attempts=2)).choice == "STOP"
+    assert r.reason(_stop(0.0, memory=0.9)).choice == "STOP"  # the memory saw it aligned
+    # no filter at all (agreement and memory unknown): the localizer's close look decides
+    assert r.reason(_stop(-1.0)).choice == "STOP"
+    # cot=false: no verification stage, Stop whenever offered
+    assert r.reason(_stop(0.0), cot=False).choice == "STOP"
+    assert "filter agrees" in low.trace[STAGES[1]]
+
+
+def _approach(filter_a: float, confirmed_a: float, frames: float = 3.0) -> ReasoningInput:
+    a = Candidate(
+        "A",
+        "instance",
+        (
+            ("confirmed", confirmed_a),
+            ("logodds", 2.0),
+            ("filter", filter_a),
+            ("frames", frames),
+            ("distance_m", 3.0),
+        ),
+        kind="instance",
+    )
+    e = Candidate("EXPLORE", "keep exploring", (), kind="explore")
+    return ReasoningInput(instruction="mug", candidates=(a, e), decision="approach")
+
+
+def test_approach_or_explore_follows_the_filter():
+    r = RulesReasoner()
+    assert r.reason(_approach(0.9, 1.0)).choice == "A"
+    # the filter looked at the instance and saw nothing: rejected, keep exploring
+    out = r.reason(_approach(0.02, 1.0))
+    assert out.verdicts["A"] == "reject" and out.choice == "EXPLORE"
+    assert math.isclose(sum(out.probs.values()), 1.0) and out.probs["A"] == 0.0
+    # seen once only: not enough to reject
+    assert r.reason(_approach(0.02, 1.0, frames=1.0)).verdicts["A"] != "reject"
+    # cot=false: raw scores, no rejection
+    assert r.reason(_approach(0.02, 1.0), cot=False).choice == "A"
+
+
+def _frontiers(mode: str) -> ReasoningInput:
+    a = Candidate("A", "a", (("attention", 0.6), ("evidence", 0.6), ("distance_m", 2.0)))
+    b = Candidate("B", "b", (("immediate", 1.0), ("distance_m", 2.0)))
+    return ReasoningInput(
+        instruction="mug", candidates=(a, b), mode=mode, immediate="counter", caption="x"
+    )
+
+
+def test_the_imagination_mode_grounds_the_weights():
+    r = RulesReasoner()
+    # static: the final goal's alignment leads; dynamic: the immediate goal (the counter) leads
+    assert r.reason(_frontiers("static")).choice == "A"
+    dyn = r.reason(_frontiers("dynamic"))
+    assert dyn.choice == "B" and "counter" in dyn.trace[STAGES[0]]
+    assert r.reason(_frontiers("dynamic"), cot=False).choice == "A"  # no grounding stage

@@ -15,7 +15,7 @@ from vista_mani.agents.vista import ais  # noqa: E402
 from vista_mani.agents.vista.agent import VistaPolicy, direction_peak  # noqa: E402
 from vista_mani.agents.vista.imagination import diffusion  # noqa: E402
 from vista_mani.agents.vista.models import paf  # noqa: E402
-from vista_mani.agents.vista.perception import describe_attention, verified_evidence  # noqa: E402
+from vista_mani.agents.vista.perception import describe_attention  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -57,30 +57,129 @@ def test_closed_loop_writes_a_readable_trace(play):
     assert len(tr) == len(actions)
     assert {r["mode"] for r in tr} <= {"static", "dynamic"}
     assert all(0.0 <= r["u"] <= 1.0 and -1.0 <= r["s"] <= 1.0 for r in tr)
-    assert all(r["caption"].endswith("mug") for r in tr)
-    assert all({"localizer", "filter", "total"} <= set(r["latency_ms"]) for r in tr)
+    for r in tr:  # static: the final goal's caption; dynamic: the immediate goal's, with the goal
+        assert r["caption"].endswith("mug")
+        if r["mode"] == "dynamic":
+            assert r["immediate"] and f"with a {r['immediate']} and" in r["caption"]
+    assert all({"localizer", "filter", "memory", "total"} <= set(r["latency_ms"]) for r in tr)
     assert "inpaint" in tr[0]["latency_ms"] and "imagine" in tr[0]["latency_ms"]
-    explored = [r for r in tr if r["reasoning"]]
+    explored = [r for r in tr if r["choice"]]
     assert explored, "the reasoner was never asked (no exploration step)"
     r = explored[0]
     assert "Goal grounding:" in r["reasoning"] and "Decision justification:" in r["reasoning"]
     assert r["choice"] in r["probs"] and abs(sum(r["probs"].values()) - 1) < 1e-3
+    assert any(d["decision"] == "explore" for d in r["decisions"])
     # deterministic: the same episode again gives the same actions
     _, again = play()
     assert again == actions
 
 
-def test_ablations(play):
-    p, _ = play(steps=20, imagination=False)
+def _signature(p, actions) -> tuple:
+    tr = p.episode_trace()
+    return (tuple(actions), tuple(r["caption"] for r in tr), tuple(r["attention"] for r in tr))
+
+
+def test_each_ablation_changes_captions_attention_or_actions(play):
+    # thresholds that let the scheduler choose static (so that ais=false has something to remove)
+    full_p, full_a = play(steps=25, tau_u=0.99, tau_s=-1.0)
+    full = _signature(full_p, full_a)
+    assert "static" in {r["mode"] for r in full_p.episode_trace()}
+    p, a = play(steps=25, imagination=False, tau_u=0.99, tau_s=-1.0)
     assert {r["mode"] for r in p.episode_trace()} == {"none"}
     assert all("inpaint" not in r["latency_ms"] for r in p.episode_trace())
-    p, _ = play(steps=20, ais=False)
+    assert _signature(p, a) != full
+    p, a = play(steps=25, ais=False, tau_u=0.99, tau_s=-1.0)
     assert {r["mode"] for r in p.episode_trace()} == {"dynamic"}
+    assert _signature(p, a) != full
+    p, a = play(steps=25, filter=False, tau_u=0.99, tau_s=-1.0)
+    assert all(r["attention"] == "" for r in p.episode_trace()) and p.memory is None
+    assert _signature(p, a) != full
     p, _ = play(steps=20, filter=False, imagination=False)
     assert all("filter" not in r["latency_ms"] for r in p.episode_trace())
     p, _ = play(steps=20, cot=False)
     texts = [r["reasoning"] for r in p.episode_trace() if r["reasoning"]]
     assert texts and all(t.startswith("Answer:") for t in texts)
+
+
+def test_static_mode_persists_while_the_view_stays_similar(play):
+    p, _ = play(steps=25, tau_u=0.99, tau_s=-1.0)
+    modes = [r["mode"] for r in p.episode_trace()]
+    run = best = 0
+    for m in modes:
+        run = run + 1 if m == "static" else 0
+        best = max(best, run)
+    assert best >= 5, modes
+    p, _ = play(steps=25, tau_u=0.99, tau_s=1.0)  # s_t can never exceed 1: always dynamic
+    assert {r["mode"] for r in p.episode_trace()} == {"dynamic"}
+
+
+def test_the_filter_input_images_change_attention(models):
+    p = VistaPolicy(**models)
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 255, (112, 112, 3), dtype=np.uint8)
+    al = p.alignment
+    al.reset()
+    a1, _ = al.attend(rgb, (56, 56), "mug", "Mug", "dynamic", True, "a bedroom with a bed")
+    al.reset()
+    a2, _ = al.attend(rgb, (56, 56), "mug", "Mug", "dynamic", True, "a kitchen with a counter")
+    # a randomly initialised filter responds weakly, but it does respond to what it is shown
+    assert float(np.abs(a1 - a2).max()) > 1e-6
+
+
+class _FixedFilter(torch.nn.Module):
+    """A stand-in filter whose A_t is one value everywhere: agrees (1) or disagrees (0) with any
+    detection."""
+
+    def __init__(self, value: float):
+        super().__init__()
+        self.value = value
+        self.cfg = paf.PAFConfig()
+
+    def encode_goal(self, text):
+        return torch.zeros(1, 8)
+
+    def encode_imagined(self, imagined, inpainted):
+        return imagined, inpainted
+
+    def embed(self, images):
+        return torch.ones(images.shape[0], 4) / 2.0
+
+    def forward(self, view, return_embeddings=False, imagined_features=None, goal=None):
+        logit = 10.0 if self.value > 0.5 else -10.0
+        logits = torch.full((view.shape[0], 1, 56, 56), logit)
+        e = torch.ones(view.shape[0], 4) / 2.0
+        return (logits, e, e) if return_embeddings else logits
+
+
+def _stop_episode(models, box_world, run_episode, filter_value: float | None, **opts):
+    p = VistaPolicy(**models, filter=filter_value is not None, **opts)
+    # a localizer that sees the target perfectly (the test-only mask), so only stage 2 decides
+    p.localizer.text.relevance = lambda obs: obs["test_mask"].astype(np.float32)
+    if filter_value is not None:
+        p.alignment.paf = _FixedFilter(filter_value)
+    world = box_world.BoxWorld(
+        room=(-1.0, -1.5, 3.0, 1.5), boxes=((1.6, -0.2, 0.0, 1.9, 0.2, 0.6),), target=0
+    )
+    actions, _, _ = run_episode(p, world, max_steps=150)
+    stops = [d for r in p.episode_trace() for d in r["decisions"] if d["decision"] == "stop"]
+    return actions, stops
+
+
+def test_stop_goes_through_stage_two_and_the_filter_can_veto_it(models, box_world, run_episode):
+    from vista_mani.envs.actions import STOP as STOP_ACTION
+
+    agree, stops = _stop_episode(models, box_world, run_episode, 1.0)
+    assert agree[-1] == STOP_ACTION and stops[-1]["verdicts"]["STOP"] == "accept"
+    veto, stops = _stop_episode(models, box_world, run_episode, 0.0)
+    verdicts = [d["verdicts"]["STOP"] for d in stops]
+    assert verdicts[:2] == ["closer", "closer"] and "reject" in verdicts
+    assert len(veto) > len(agree)  # the filter's veto kept the agent going
+    # without the verification stage (cot=false) the same disagreeing filter cannot veto
+    raw, stops = _stop_episode(models, box_world, run_episode, 0.0, cot=False)
+    assert raw[-1] == STOP_ACTION and stops[-1]["verdicts"]["STOP"] == "accept"
+    # and without a filter the localizer's close look decides alone
+    solo, _ = _stop_episode(models, box_world, run_episode, None)
+    assert solo[-1] == STOP_ACTION
 
 
 def test_options_and_privilege(models):
@@ -123,7 +222,7 @@ def test_scheduler_picks_static_only_when_sure_and_similar():
     assert ais.choose_mode(0.1, 0.9, 0.5, 0.5, adaptive=False) == "dynamic"
     assert ais.choose_mode(0.1, 0.9, 0.5, 0.5, imagination=False) == "none"
     s = ais.ImaginationScheduler(0.5, 0.5)
-    assert s.update((0.0, 0.0), 0) == "dynamic"  # the first step: entropy 1, so u = 0.5
+    assert s.update((0.0, 0.0), 0) == "dynamic"  # the first step: s_t is still 0
     s.entropy, s.similarity = 0.0, 0.9
     assert s.update((0.25, 0.0), 0) == "static"
     assert s.uncertainty == 0.0 and s.previous_mode == "dynamic"
@@ -141,7 +240,8 @@ def test_trajectory_deviation_counts_revisits_and_blocked_moves():
 
 
 def test_dynamic_imagination_refreshes_on_schedule():
-    assert ais.refresh_due("static", "static", 5, 8, have_view=False)  # nothing drawn yet
+    assert not ais.refresh_due("static", "static", 5, 8, have_view=False)  # static never inpaints
+    assert ais.refresh_due("dynamic", "dynamic", 5, 8, have_view=False)  # nothing drawn yet
     assert not ais.refresh_due("static", "dynamic", 8, 8, have_view=True)
     assert ais.refresh_due("dynamic", "dynamic", 16, 8, have_view=True)
     assert not ais.refresh_due("dynamic", "dynamic", 17, 8, have_view=True)
@@ -155,11 +255,3 @@ def test_thresholds_come_from_options_then_calibration(monkeypatch):
     assert ais.resolve_thresholds(None, 0.6) == (0.3, 0.6)
 
 
-def test_evidence_counts_half_where_the_filter_does_not_support_it():
-    evidence = np.full((20, 20), 0.8, np.float32)
-    attention = np.zeros((20, 20), np.float32)
-    attention[10, 10] = 1.0
-    out = verified_evidence(evidence, attention, 0.5)
-    assert out.dtype == np.float32
-    assert out[10, 10] == out[10, 18] == pytest.approx(0.8)  # within the dilated support
-    assert out[0, 0] == out[19, 19] == pytest.approx(0.4)

@@ -17,7 +17,9 @@ In the order the files flow (``data/models`` is ``vista_mani/data/models``)::
     vista-mani train imagination  diffusion_train.py     -> imagination_diffusion.{pt,json},
                                                             imagination_retrieval.npz,
                                                             caption_priors.json
-    vista-mani train paf          paf_train.py           -> paf.{pt,json}
+    vista-mani train paf          paf_train.py           -> paf.{pt,json} (goal-conditioned; its
+                                  + paf_goal_data.py        data: runs/paf_goal, built from
+                                                            runs/semantic_data + imaginations)
     vista-mani train ais          ais_calibrate.py       -> ais_thresholds.json (vista runs on
                                                             train episodes: runs/ais_calibration)
     vista-mani train reasoner     reasoner_traces.py     -> reasoner_hf.json,
@@ -31,6 +33,8 @@ In the order the files flow (``data/models`` is ``vista_mani/data/models``)::
     vista-mani results imagination  imagination_measure.py
                                     -> data/models/imagination_measurements.json,
                                        docs/imagination_contact_sheet.png, docs/models.md
+
+Closed-loop tuning of agents uses the held-out TRAIN episodes of :mod:`.heldout` (never val).
 
 Shared by the pipelines: :mod:`.train_loop` (schedule, early stopping, bit-exact checkpoints of the
 three trainers) and :mod:`.files` (the file hashes in manifests and cards). The other results pages

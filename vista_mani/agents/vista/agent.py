@@ -3,33 +3,34 @@ Perceptual Alignment Filter, navigational chain-of-thought) on the CoW mapping/p
 
 Per step (all from the agent's own sensors; nothing privileged):
 
-1. **AIS** (:mod:`vista_mani.agents.vista.ais`) picks the imagination mode from the previous step's
-   trajectory uncertainty ``u_t = 0.5 * H(reasoner distribution) + 0.5 * deviation`` (deviation:
-   the share of the last 12 poses that revisit an earlier spot, plus blocked moves) and the
-   visual-semantic similarity ``s_t`` (cosine of the filter encoder's embeddings of I_SD and O_t):
-   **static** iff ``u_t < tau_u`` and ``s_t > tau_s``, else **dynamic**. ``ais=false`` is always
-   dynamic.
-2. **Imagination** (:mod:`vista_mani.agents.vista.perception`, like step 3). Static mode imagines
-   from the instruction alone: the caption is the goal text + train-caption priors (fixed per
-   episode), so I_SD is computed once, and I_inpaint is kept as it was. Dynamic mode is
-   observation-driven: every ``inpaint_every`` steps and whenever the AIS switches to it, it
-   re-captions the current view (goal + the furniture in view) and inpaints it (I_inpaint). I_SD is
-   cached per caption. Why a refresh period: one diffusion call costs ~0.3 s on a CPU core
-   (``imagine_steps`` DDIM steps), so redrawing on every step would cap the agent at ~1.5
-   decisions/s.
-3. **Alignment**: the filter gives A_t over the view. The goal evidence the planner acts on is the
-   learned text localizer's map L_t *verified* by A_t: pixels outside the (dilated) filter mask are
-   halved, so only pixels both support reach the localizer's threshold (``filter=false``: L_t alone).
-4. **Reasoning**: while exploring, the reasoner chooses among the four nearest frontiers (the
-   candidates A-D) from textual/numeric cues (the peak of A_t and of the text localizer's map in
-   each direction, commonsense evidence, distance, continuity); its distribution orders the
-   frontiers, and its entropy feeds u_t.
-5. The CoW stack turns the choice into discrete actions: exploit and Stop as in ``cow``.
+1. **AIS** (:mod:`vista_mani.agents.vista.ais`) picks the imagination mode from the trajectory
+   uncertainty u_t (the reasoner's entropy and the path deviation) and the similarity s_t of the
+   current view to the imagination of the *final* goal (every step, whatever the mode).
+2. **Imagination** (:mod:`vista_mani.agents.vista.perception`). Static mode: the final goal,
+   imagined once from the instruction. Dynamic mode: the *immediate* goal -- the furniture the goal
+   is most likely near by the commonsense priors, skipping furniture already searched
+   (:meth:`TemplateCaptioner.immediate`) -- imagined, and the current view inpainted with it every
+   ``inpaint_every`` steps.
+3. **Alignment**: the goal-conditioned filter gives A_t = PAF(O_t, I_SD, I_inpaint, goal text);
+   A_t goes into the **alignment memory** (:mod:`vista_mani.agents.vista.alignment_memory`, log-odds
+   with negative evidence), so that places out of view keep what the filter saw there. The
+   localizer's map L_t feeds the goal map (:mod:`vista_mani.agents.nav.goal_map`), as in ``cow``.
+4. **Reasoning** over explore / approach / verify / stop
+   (:mod:`vista_mani.agents.vista.reasoning`): *stop* -- when the goal map verifies an instance at
+   close range, stage 2 checks it against A_t and the memory (accept, look closer, reject) and
+   Stop happens only when stage 3 chooses it; *approach* -- which goal-map instance to go for, or
+   to keep exploring (an instance the filter has looked at and not aligned with is set aside);
+   *explore* -- which of the four nearest frontiers, from A_t's peak in each direction, the
+   memory near it, the immediate goal seen near it (dynamic mode), commonsense, distance and
+   continuity. Stage 1 grounds the weights in the mode (final vs immediate goal).
+5. The CoW stack turns the choice into discrete actions.
 
-Ablations: ``imagination=false`` (filter with the imagined inputs blanked), ``filter=false``,
-``ais=false``, ``cot=false`` (same cues, no reasoning stages). :meth:`VistaPolicy.episode_trace`
-returns the per-step record (mode, u_t, s_t, caption, attention summary, the CoT text, action,
-per-stage latency) that the runner writes to ``traces/<episode>.jsonl``.
+Ablations: ``imagination=false`` (blank imagined inputs, no immediate goal, no s_t: the scheduler
+has nothing to choose), ``filter=false`` (no A_t, no memory: stage 2 has the localizer alone),
+``ais=false`` (always dynamic), ``cot=false`` (raw cues, fixed weights, no verification: Stop
+whenever the localizer verifies). :meth:`VistaPolicy.episode_trace` returns the per-step record
+(mode, u_t, s_t, captions, attention summary, every decision with its verdicts and CoT text,
+action, per-stage latency) that the runner writes to ``traces/<episode>.jsonl``.
 """
 
 from __future__ import annotations
@@ -41,22 +42,29 @@ from dataclasses import asdict
 from typing import Any
 
 import numpy as np
+from scipy import ndimage
 
 from vista_mani.agents.api import PolicyOptionError, TaskSpec
 from vista_mani.agents.nav.cow import CowPolicy
 from vista_mani.agents.nav.frontier import Frontier, FrontierContext
+from vista_mani.agents.nav.goal_map import CANDIDATE, FrameEvidence, GoalInstance
+from vista_mani.agents.nav.mapping import Pose2D
 from vista_mani.agents.vista.ais import ImaginationScheduler, resolve_thresholds
-from vista_mani.agents.vista.captions.template import TemplateCaptioner
+from vista_mani.agents.vista.alignment_memory import AlignmentMemory
+from vista_mani.agents.vista.captions.template import TemplateCaptioner, with_article
 from vista_mani.agents.vista.imagination.base import Imaginer, make_imaginer
+from vista_mani.agents.vista.immediate import furniture_points, searched_furniture
 from vista_mani.agents.vista.perception import (
     ImagineAndAlign,
     StageTimer,
     VistaPerception,
     as_rgb8,
     describe_attention,
-    verified_evidence,
 )
 from vista_mani.agents.vista.reasoning.base import (
+    CLOSER,
+    EXPLORE,
+    STOP,
     Candidate,
     Reasoner,
     ReasonerError,
@@ -125,6 +133,14 @@ def direction_peak(amap: np.ndarray, bearing_deg: float, hfov_deg: float = 90.0)
     return float(amap[:, lo:hi].max()) if hi > lo else 0.0
 
 
+REASK_STEPS = 8
+"""An approach decision stands this many steps unless the goal map's instances change."""
+SET_ASIDE_STEPS = 40
+"""An instance that stage 2 rejects for approach is set aside for this many steps."""
+AGREEMENT_DILATION = 3
+"""Pixels A_t's mask grows by before it is compared with the localizer's detected pixels."""
+
+
 class VistaPolicy(CowPolicy):
     """The VISTA agent (see the module docstring).
 
@@ -132,9 +148,10 @@ class VistaPolicy(CowPolicy):
     ``reasoner`` (``rules`` / ``hf`` / ``openai``) with ``reasoner_path``, ``reasoner_lora``,
     ``reasoner_url``, ``reasoner_model``; ``imagination_backend`` (``diffusion`` / ``retrieval`` /
     ``sd15``) with ``imagination_path`` and ``imagine_steps`` (DDIM steps of the diffusion backend,
-    default 8; the models page measures 20); ``tau_u``, ``tau_s`` (AIS thresholds, calibrated on train
-    episodes), ``inpaint_every``, ``paf_weights``, ``threshold`` (the evidence threshold, default: the
-    learned localizer's), ``commonsense`` (ESC-style evidence as a reasoner cue), ``seed``.
+    default 8; the models page measures 20); ``tau_u``, ``tau_s`` (AIS thresholds, calibrated on
+    train episodes), ``inpaint_every``, ``paf_weights``, ``threshold`` (the localizer's evidence
+    threshold, default: its calibrated one), ``commonsense`` (ESC-style evidence as a reasoner
+    cue and the immediate goal's landmarks), ``seed``.
     """
 
     def __init__(
@@ -189,18 +206,21 @@ class VistaPolicy(CowPolicy):
         self.reasoner = _build_reasoner(
             reasoner, reasoner_path, reasoner_lora, reasoner_url, reasoner_model
         )
+        self.captioner = TemplateCaptioner(localizer=self.localizer.text)
         self.alignment: ImagineAndAlign | None = None
+        self.memory: AlignmentMemory | None = None
         if self.use_imagination or self.use_filter:
             from vista_mani.agents.vista.models.paf import DEFAULT_WEIGHTS, load_weights
 
             paf, paf_threshold = load_weights(paf_weights or DEFAULT_WEIGHTS)
-            imaginer = captioner = None
+            imaginer = None
             if self.use_imagination:
                 imaginer = _build_imaginer(imagination_backend, imagination_path, imagine_steps)
-                captioner = TemplateCaptioner(localizer=self.localizer.text)
             self.alignment = ImagineAndAlign(
-                paf, paf_threshold, self.timer, imaginer, captioner, self.seed
+                paf, paf_threshold, self.timer, imaginer, self.captioner, self.seed
             )
+            if self.use_filter:
+                self.memory = AlignmentMemory(threshold=paf_threshold)
         self.commonsense_cue = None
         if commonsense:
             from vista_mani.agents.nav.commonsense import CommonsenseScorer
@@ -225,13 +245,20 @@ class VistaPolicy(CowPolicy):
         self.ais.reset()
         if self.alignment is not None:
             self.alignment.reset()
-        self._attention: np.ndarray | None = None  # A_t (L_t itself without a filter)
+        if self.memory is not None:
+            self.memory.reset()
+        self._attention: np.ndarray | None = None  # A_t (None without a filter)
         self._attention_text = ""
-        self._evidence: np.ndarray | None = None  # L_t, the text localizer's map
-        self._reasoning_input: ReasoningInput | None = None
+        self._evidence: np.ndarray | None = None  # L_t, the localizer's map
+        self._immediate: tuple[str, str] = ("", "")  # (furniture, caption) of dynamic mode
+        self._decisions: list[dict] = []  # this step's reasoner calls
+        self._frontier_input: ReasoningInput | None = None
         self._candidates_xy: list[tuple[float, float]] = []
-        self._reasoning = None
         self._chosen_xy: tuple[float, float] | None = None
+        self._approach_key: tuple | None = None
+        self._approach_t = -REASK_STEPS
+        self._approach_choice: int | None = None  # instance id, or None = explore
+        self._closer: dict[int, int] = {}  # "look closer" verdicts per instance
         self._trace: list[dict] = []
 
     @property
@@ -265,11 +292,12 @@ class VistaPolicy(CowPolicy):
     def act(self, observation: dict) -> int:
         t0 = time.perf_counter()
         self.timer.clear()
-        self._reasoning = None
-        self._reasoning_input = None
+        self._decisions = []
+        self._frontier_input = None
         action = super().act(observation)
         total = time.perf_counter() - t0
-        r = self._reasoning
+        explore = next((d for d in self._decisions if d["decision"] == "explore"), None)
+        last = self._decisions[-1] if self._decisions else None
         self._trace.append(
             {
                 "t": self.t - 1,
@@ -277,16 +305,20 @@ class VistaPolicy(CowPolicy):
                 "u": round(self.ais.uncertainty, 4),
                 "s": round(self.ais.similarity, 4),
                 "caption": self.caption,
+                "immediate": self._immediate[0],
                 "attention": self._attention_text,
                 "agent_mode": self.mode,
-                "reasoning": r.text if r else None,
-                "choice": r.choice if r else None,
-                "probs": {k: round(v, 4) for k, v in r.probs.items()} if r else None,
-                # the reasoner's full input and the candidates' positions in the agent's own map
-                # frame (start pose = origin, facing +x): what `vista-mani train reasoner` labels
-                # with expert choices (it converts them with the episode's start pose)
-                "reasoning_input": asdict(self._reasoning_input) if r else None,
-                "candidates_xy": self._candidates_xy if r else None,
+                "decisions": [
+                    {k: d[k] for k in ("decision", "choice", "verdicts")} for d in self._decisions
+                ],
+                "reasoning": last["text"] if last else None,
+                "choice": explore["choice"] if explore else None,
+                "probs": explore["probs"] if explore else None,
+                # the frontier decision's full input and the candidates' positions in the agent's
+                # own map frame (start pose = origin, facing +x): what `vista-mani train reasoner`
+                # labels with expert choices (it converts them with the episode's start pose)
+                "reasoning_input": asdict(self._frontier_input) if explore else None,
+                "candidates_xy": self._candidates_xy if explore else None,
                 "action": ACTIONS[action] if 0 <= action < len(ACTIONS) else action,
                 "latency_ms": {
                     k: round(1000 * v, 2) for k, v in {**self.timer.seconds, "total": total}.items()
@@ -297,51 +329,232 @@ class VistaPolicy(CowPolicy):
 
     # --------------------------------------------------------------- perception
     def _perceive(self, obs: dict) -> np.ndarray:
-        """Steps 1-3 of the module docstring: the goal evidence of this observation."""
+        """Steps 1-3 of the module docstring; returns L_t for the goal map."""
         pose = self.tracker.pose
         evidence = self.timer.run("localizer", self.localizer.text.relevance, obs)
         self._evidence = evidence
-        rgb = as_rgb8(obs["rgb"])
         if self.commonsense_cue is not None:
             self.timer.run("commonsense", self.commonsense_cue.observe, obs, pose, self.map)
         mode = self.ais.update((pose.x, pose.y), self._blocked_streak)
-        if self.alignment is None:  # no filter: the text localizer alone
-            self._attention = evidence
-            self._attention_text = describe_attention(evidence, self.threshold)
+        if self.alignment is None:
+            self._attention, self._attention_text = None, ""
             return evidence
         refresh = self.alignment.imagines and self.ais.refresh_due(
             self.t, self.inpaint_every, self.alignment.inpainted is not None
         )
+        if self.alignment.imagines and mode == "dynamic" and (refresh or not self._immediate[1]):
+            noun, caption = self.captioner.immediate(
+                self.goal,
+                self.category,
+                exclude=searched_furniture(self.commonsense_cue, self.ais.positions),
+            )
+            # the goal rides along, as in the filter's training captions ("... and a mug")
+            self._immediate = (noun, f"{caption} and {with_article(self.goal)}")
         attention, similarity = self.alignment.attend(
-            rgb, evidence.shape, self.goal, self.category, mode, refresh
+            as_rgb8(obs["rgb"]),
+            evidence.shape,
+            self.goal,
+            self.category,
+            mode,
+            refresh,
+            self._immediate[1] if mode == "dynamic" else "",
         )
         if similarity is not None:
             self.ais.similarity = similarity
+        if not self.use_filter:  # the encoder still gives s_t; A_t reaches no decision
+            self._attention, self._attention_text = None, ""
+            return evidence
         self._attention = attention
         self._attention_text = describe_attention(attention, self.alignment.threshold)
-        if not self.use_filter:
-            return evidence
-        return verified_evidence(evidence, attention, self.alignment.threshold)
+        self.timer.run(
+            "memory",
+            self.memory.update,
+            attention,
+            obs["depth"],
+            obs["intrinsics"],
+            obs["camera_pose"],
+            pose,
+        )
+        return evidence
+
+    def _agreement(self) -> float:
+        """The share of the localizer's detected pixels that A_t (dilated) also marks; -1 when
+        there is no filter or nothing is detected."""
+        if self._attention is None or self._evidence is None:
+            return -1.0
+        det = self._evidence >= self.threshold
+        if not det.any():
+            return -1.0
+        mask = ndimage.binary_dilation(
+            self._attention >= self.alignment.threshold, iterations=AGREEMENT_DILATION
+        )
+        return float(mask[det].mean())
+
+    def _memory_support(self, inst: GoalInstance) -> float:
+        """The alignment memory's mean probability over the instance's cells; -1 when there is no
+        memory or none of its cells was ever in the filter's view (``support`` gives exactly 0
+        then: a seen cell's probability is at least sigmoid of the clamp, > 0)."""
+        if self.memory is None:
+            return -1.0
+        s = float(self.memory.support(inst.xy, 0.15))
+        return s if s > 0.0 else -1.0
 
     # ------------------------------------------------------------------ reasoning
-    def _reason(self, frontiers: Sequence[Frontier], ctx: FrontierContext) -> list[float]:
+    def _call(self, inp: ReasoningInput) -> Any:
         t0 = time.perf_counter()
+        out = self.reasoner.reason(inp, cot=self.use_cot)
+        self.timer.add("reason", time.perf_counter() - t0)
+        self.ais.entropy = out.entropy()
+        self._decisions.append(
+            {
+                "decision": inp.decision,
+                "choice": out.choice,
+                "verdicts": dict(out.verdicts),
+                "probs": {k: round(v, 4) for k, v in out.probs.items()},
+                "text": out.text,
+            }
+        )
+        return out
+
+    def _input(self, decision: str, candidates: list[Candidate], map_text: str) -> ReasoningInput:
+        return ReasoningInput(
+            instruction=self.instruction,
+            candidates=tuple(candidates),
+            attention=self._attention_text,
+            map=map_text,
+            history=tuple(str(x["action"]) for x in self._trace[-5:]),
+            mode=self.ais.mode,
+            caption=self.caption,
+            decision=decision,
+            immediate=self._immediate[0] if self.ais.mode == "dynamic" else "",
+        )
+
+    def _should_stop(self, evidence: FrameEvidence, pose: Pose2D) -> bool:
+        """Stop only through stage 3, after stage 2 checked the verified instance."""
+        verifying = [
+            inst
+            for inst in self.goal_map.targets(pose)
+            if self._active(inst) and self.goal_map.verify(inst.id, evidence, pose)
+        ]
+        if not verifying:
+            return False
+        inst = verifying[0]
+        agree, mem = self._agreement(), self._memory_support(inst)
+        dist = float(evidence.instance_nearest.get(inst.id, inst.distance(pose)))
+        attempts = self._closer.get(inst.id, 0)
+        stop = Candidate(
+            STOP,
+            f"stop at the instance {dist:.2f} m away ({evidence.instance_pixels.get(inst.id, 0)} "
+            f"pixels; filter agreement {agree:.2f}, memory {mem:.2f})",
+            (
+                ("distance_m", dist),
+                ("pixels", float(evidence.instance_pixels.get(inst.id, 0))),
+                ("agreement", agree),
+                ("memory", mem),
+                ("attempts", float(attempts)),
+            ),
+            kind="stop",
+        )
+        closer = Candidate(CLOSER, "look again from closer or from another viewpoint", (), "closer")
+        out = self._call(self._input("stop", [stop, closer], f"step {self.t}"))
+        if out.choice == STOP:
+            return True
+        if out.verdicts.get(STOP) == "reject":
+            self.goal_map.reject(inst.id)
+            self._drop_target()
+        else:
+            self._closer[inst.id] = attempts + 1
+            self._target_id = inst.id
+            self._failed_look(inst, pose)  # this viewpoint is used up: approach from another
+        return False
+
+    def _choose_target(self, pose: Pose2D) -> GoalInstance | None:
+        """Stage 3 of an *approach* decision: an instance to go for, or None (keep exploring)."""
+        pool = [i for i in self.goal_map.targets(pose) if self._active(i)]
+        if self.config.approach_candidates:
+            pool += [i for i in self.goal_map.candidates(pose) if self._active(i)]
+        pool = pool[:4]
+        if not pool:
+            self._approach_key = None
+            return None
+        key = tuple((i.id, i.state) for i in pool)
+        fresh = key == self._approach_key and self.t - self._approach_t < REASK_STEPS
+        valid = self._approach_choice is None or self._approach_choice in {i.id for i in pool}
+        if not (fresh and valid):
+            self._approach_key, self._approach_t = key, self.t
+            self._approach_choice = self._decide_approach(pool, pose)
+        pick = next((i for i in pool if i.id == self._approach_choice), None)
+        if pick is None:
+            return None
+        if pick.id != self._target_id:
+            self._target_id = pick.id
+            self._viewpoints, self._exploit_steps, self._glanced = [], 0, False
+            self.follower.clear()
+        return pick
+
+    def _decide_approach(self, pool: list[GoalInstance], pose: Pose2D) -> int | None:
+        cands, by_key = [], {}
+        for k, inst in zip("ABCD", pool, strict=False):
+            f = self._memory_support(inst)
+            d = inst.distance(pose)
+            state = "confirmed" if inst.state != CANDIDATE else "unconfirmed"
+            cands.append(
+                Candidate(
+                    k,
+                    f"{state} goal instance {d:.1f} m away, seen in {inst.frames_seen} frames, "
+                    f"filter support {f:.2f}",
+                    (
+                        ("confirmed", float(inst.state != CANDIDATE)),
+                        ("logodds", float(inst.peak)),
+                        ("filter", f),
+                        ("frames", float(inst.frames_seen)),
+                        ("distance_m", d),
+                        ("previous", float(inst.id == self._target_id)),
+                    ),
+                    kind="instance",
+                )
+            )
+            by_key[k] = inst
+        cands.append(Candidate(EXPLORE, "keep exploring the frontiers", (), kind="explore"))
+        out = self._call(self._input("approach", cands, f"{len(pool)} instances; step {self.t}"))
+        for k, verdict in out.verdicts.items():
+            if verdict == "reject" and k in by_key:  # the filter looked and saw no goal there
+                self._suspended_until[by_key[k].id] = self.t + SET_ASIDE_STEPS
+        return by_key[out.choice].id if out.choice in by_key else None
+
+    def _reason(self, frontiers: Sequence[Frontier], ctx: FrontierContext) -> list[float]:
+        """The *explore* decision: the explorer's frontier scorer."""
         cands = []
         keys = "ABCD"
-        amap = self._attention if self._attention is not None else np.zeros((1, 1), np.float32)
+        immediate = (
+            furniture_points(self.commonsense_cue, self._immediate[0])
+            if self.ais.mode == "dynamic"
+            else np.zeros((0, 2))
+        )
         for k, f in zip(keys, frontiers[:4], strict=False):
-            att = direction_peak(amap, f.bearing_deg)
+            att = (
+                direction_peak(self._attention, f.bearing_deg)
+                if self._attention is not None
+                else 0.0
+            )
             ev = (
                 direction_peak(self._evidence, f.bearing_deg) if self._evidence is not None else 0.0
             )
+            mem = self.memory.peak_near(f.centroid_xy, 1.5) if self.memory is not None else 0.0
             cs = self.commonsense_cue.semantic_score(f.centroid_xy) if self.commonsense_cue else 0.0
+            near_imm = float(
+                len(immediate) > 0
+                and float(np.min(np.hypot(*(immediate - np.asarray(f.centroid_xy)).T))) < 2.0
+            )
             prev = 0.0
             if self._chosen_xy is not None:
                 prev = float(np.min(np.hypot(*(f.cells_xy - np.asarray(self._chosen_xy)).T)) < 0.5)
             side = "ahead" if abs(f.bearing_deg) < 30 else "left" if f.bearing_deg > 0 else "right"
             desc = (
                 f"frontier {f.distance:.1f} m away, {side} ({f.bearing_deg:+.0f} deg), "
-                f"attention {att:.2f}, text evidence {ev:.2f}, commonsense {cs:+.1f}"
+                f"attention {att:.2f}, memory {mem:.2f}, text evidence {ev:.2f}, "
+                f"commonsense {cs:+.1f}"
+                + (f", near the {self._immediate[0]}" if near_imm else "")
                 + (", current route" if prev else "")
             )
             cands.append(
@@ -351,29 +564,20 @@ class VistaPolicy(CowPolicy):
                     (
                         ("attention", att),
                         ("evidence", ev),
+                        ("memory", mem),
                         ("commonsense", cs),
+                        ("immediate", near_imm),
                         ("distance_m", f.distance),
                         ("previous", prev),
                     ),
                 )
             )
-        inp = ReasoningInput(
-            instruction=self.instruction,
-            candidates=tuple(cands),
-            attention=self._attention_text,
-            map=f"{len(frontiers)} frontiers; step {self.t}",
-            history=tuple(str(x["action"]) for x in self._trace[-5:]),
-            mode=self.ais.mode,
-            caption=self.caption,
-        )
-        out = self.reasoner.reason(inp, cot=self.use_cot)
-        self._reasoning = out
-        self._reasoning_input = inp
+        inp = self._input("explore", cands, f"{len(frontiers)} frontiers; step {self.t}")
+        out = self._call(inp)
+        self._frontier_input = inp
         self._candidates_xy = [tuple(map(float, f.goal_xy)) for f in frontiers[: len(cands)]]
-        self.ais.entropy = out.entropy()
         i = keys.index(out.choice) if out.choice in keys[: len(cands)] else 0
         self._chosen_xy = frontiers[i].goal_xy
-        self.timer.add("reason", time.perf_counter() - t0)
         scores = [-1.0 - r for r in range(len(frontiers))]
         for j, c in enumerate(cands):
             scores[j] = out.probs.get(c.key, 0.0)

@@ -1,15 +1,15 @@
-"""VISTA's perception: imagination and alignment turned into the goal evidence the CoW stack maps.
+"""VISTA's perception: the goal detector, imagination and alignment of one step.
 
-- **Imagination** (:class:`ImagineAndAlign`): I_SD is drawn from a caption and cached per caption;
-  I_inpaint redraws the current view when the scheduler (:mod:`vista_mani.agents.vista.ais`) says
-  so. Static mode captions the goal text alone (+ train-caption priors, fixed per episode); dynamic
-  mode re-captions the view (goal + the furniture in view) on each refresh and keeps that caption in
-  between. The filter's encoding of (I_SD, I_inpaint) is reused until either changes.
-- **Alignment**: the Perceptual Alignment Filter gives A_t over the view, and s_t (the cosine of its
-  embeddings of I_SD and O_t) for the scheduler's next decision.
-- **Verification** (:func:`verified_evidence`): the learned text localizer's map L_t counts fully
-  only where the (dilated) filter mask supports it, and half elsewhere, so only pixels both agree
-  on reach the localizer's threshold.
+- **Goal detector**: the learned localizer's map L_t of the goal (what the goal map integrates).
+- **Imagination** (:class:`ImagineAndAlign`): the *final* goal is imagined once per episode from
+  the instruction (the static caption, e.g. "a kitchen with a counter and a mug"); its filter
+  embedding gives s_t every step, whatever the mode. **Static** mode aligns with that image.
+  **Dynamic** mode imagines the *immediate* goal (the furniture the goal is likely near, chosen by
+  the agent from the commonsense priors) and inpaints the current view with it every refresh; the
+  filter's encoding of (I_SD, I_inpaint) is reused until either changes.
+- **Alignment**: the goal-conditioned Perceptual Alignment Filter gives A_t = PAF(O_t, I_SD,
+  I_inpaint, goal text) over the view. The agent keeps A_t in its alignment memory and its
+  reasoner reads both when it verifies instances and Stops.
 
 Nothing here reads privileged observations.
 """
@@ -21,15 +21,9 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
 from vista_mani.agents.api import TaskSpec
 from vista_mani.agents.localizers.base import Localizer, make_localizer
-
-SUPPORT_DILATION = 8
-"""Pixels the filter mask grows by before it verifies the text localizer's evidence."""
-UNSUPPORTED_WEIGHT = 0.5
-"""What evidence outside the filter's support counts for."""
 
 
 class StageTimer:
@@ -73,13 +67,6 @@ def describe_attention(amap: np.ndarray, threshold: float) -> str:
     return f"the mask highlights the {height} {side} of the view ({100 * frac:.0f} % of pixels)"
 
 
-def verified_evidence(evidence: np.ndarray, attention: np.ndarray, threshold: float) -> np.ndarray:
-    """The text localizer's ``evidence`` where the filter's ``attention`` (>= ``threshold``,
-    dilated) supports it, :data:`UNSUPPORTED_WEIGHT` of it elsewhere (float32)."""
-    support = ndimage.binary_dilation(attention >= threshold, iterations=SUPPORT_DILATION)
-    return np.where(support, evidence, UNSUPPORTED_WEIGHT * evidence).astype(np.float32)
-
-
 class VistaPerception(Localizer):
     """The localizer slot of the CoW stack: ``relevance`` is VISTA's verified goal evidence.
 
@@ -108,7 +95,7 @@ class ImagineAndAlign:
     """Imagination (optional) and the Perceptual Alignment Filter over one episode.
 
     Without an ``imaginer`` the filter sees blank imagined inputs (the ``imagination=false``
-    ablation). Call :meth:`reset` per episode and :meth:`attend` per step.
+    ablation) and there is no s_t. Call :meth:`reset` per episode and :meth:`attend` per step.
     """
 
     def __init__(
@@ -134,16 +121,39 @@ class ImagineAndAlign:
 
     def reset(self) -> None:
         self.caption = ""
+        self.goal_caption = ""
         self.inpainted: np.ndarray | None = None  # I_inpaint
         self._imagined: dict[str, np.ndarray] = {}  # I_SD per caption
         self._inpaint_count = 0
         self._features = None  # the filter's encoding of (I_SD, I_inpaint)
         self._features_key: tuple | None = None
+        self._goal_embedding = None  # the filter encoder's embedding of the final goal's I_SD
+        self._text = None  # the filter's encoding of the goal text
+        self._text_goal: str | None = None
 
     @property
     def imagined(self) -> np.ndarray | None:
         """I_SD of the current caption (None before the first imagination)."""
         return self._imagined.get(self.caption) if self.caption else None
+
+    def _imagine_caption(self, caption: str) -> np.ndarray:
+        from vista_mani.agents.vista.imagination.base import caption_seed
+
+        if caption not in self._imagined:
+            self._imagined[caption] = self.timer.run(
+                "imagine", self.imaginer.imagine, caption, caption_seed(caption) ^ self.seed
+            )
+        return self._imagined[caption]
+
+    def goal_text_features(self, goal: str) -> Any:
+        """The filter's encoding of the goal text, once per episode."""
+        if self._text_goal != goal:
+            import torch
+
+            with torch.no_grad():
+                self._text = self.paf.encode_goal(goal)
+            self._text_goal = goal
+        return self._text
 
     def attend(
         self,
@@ -153,29 +163,32 @@ class ImagineAndAlign:
         category: str | None,
         mode: str,
         refresh: bool,
+        immediate_caption: str = "",
     ) -> tuple[np.ndarray, float | None]:
         """A_t over the view at ``size``, and s_t (None without imagination).
 
         ``mode`` and ``refresh`` are the scheduler's: the imagination mode, and whether dynamic
-        imagination redraws the view this step.
+        imagination redraws the view this step; ``immediate_caption`` is dynamic mode's caption
+        (the immediate goal; empty: the final goal's).
         """
         import torch
 
         from vista_mani.agents.vista.models.paf import to_input
 
         view = to_input(rgb[None], self.paf.cfg.image_size)
+        text = self.goal_text_features(goal)
         if self.imagines:
-            self._imagine(view, rgb, goal, category, mode, refresh)
+            self._imagine(view, goal, category, mode, refresh, immediate_caption)
         elif self._features is None:
             self._features = self._encode(torch.zeros_like(view), torch.zeros_like(view))
         t0 = time.perf_counter()
         similarity = None
         with torch.no_grad():
-            logits, e_obs, e_sd = self.paf(
-                view, return_embeddings=True, imagined_features=self._features
+            logits, e_obs, _ = self.paf(
+                view, goal=text, return_embeddings=True, imagined_features=self._features
             )
-            if self.imagines:
-                similarity = float((e_obs[0] * e_sd[0]).sum())
+            if self._goal_embedding is not None:
+                similarity = float((e_obs[0] * self._goal_embedding[0]).sum())
             attention = torch.nn.functional.interpolate(
                 torch.sigmoid(logits), size=size, mode="bilinear", align_corners=False
             )
@@ -185,29 +198,29 @@ class ImagineAndAlign:
     def _imagine(
         self,
         view: Any,
-        rgb: np.ndarray,
         goal: str,
         category: str | None,
         mode: str,
         refresh: bool,
+        immediate_caption: str,
     ) -> None:
         from vista_mani.agents.vista.imagination.base import caption_seed
         from vista_mani.agents.vista.imagination.diffusion import inpaint_mask
         from vista_mani.agents.vista.models.paf import to_input
 
         side = self.paf.cfg.image_size
-        if mode == "static":
-            caption = self.captioner.static(goal, category)
-        elif refresh or not self.caption:
-            caption = self.timer.run("caption", self.captioner.dynamic, goal, rgb, category)
-        else:
-            caption = self.caption  # dynamic between refreshes: keep the last view's caption
-        self.caption = caption
-        if caption not in self._imagined:
-            self._imagined[caption] = self.timer.run(
-                "imagine", self.imaginer.imagine, caption, caption_seed(caption) ^ self.seed
+        if not self.goal_caption:  # the final goal, imagined once per episode
+            self.goal_caption = self.captioner.static(goal, category)
+            image = self._imagine_caption(self.goal_caption)
+            self._goal_embedding = self.timer.run(
+                "filter_encode", self.paf.embed, to_input(image[None], side)
             )
-        if refresh:
+        caption = self.goal_caption
+        if mode == "dynamic" and immediate_caption:
+            caption = immediate_caption
+        self.caption = caption
+        self._imagine_caption(caption)
+        if self.inpainted is None or (mode == "dynamic" and refresh):
             small = (view[0].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
             mask = inpaint_mask((side, side))
             self.inpainted = self.timer.run(

@@ -10,6 +10,14 @@ diffusion model gets the kind of text it was trained on.
   relevance for every furniture noun, pixels above its threshold) names the context, and the room
   is the train captions' most likely room for that furniture, e.g. "a bedroom with a bed and a mug".
   When no furniture is found, the caption falls back to the static one (counted in ``fallbacks``).
+* ``immediate(goal, category, exclude)``: the *immediate* goal of dynamic imagination, the furniture
+  the goal is most likely near and its room, e.g. "a bedroom with a dresser". Furniture the goal
+  text names ("the mug *on the desk*") comes first, in the order named; then, for a known category,
+  the commonsense priors (``lift`` of ``data/models/cooccurrence.json``, built from the TRAIN scenes:
+  P(furniture within 2 m | category) / P(furniture within 2 m | any object)), largest first; for an
+  unknown category, the static caption's furniture, then the furniture most often near any object
+  (``p_near_any``). Furniture already searched (``exclude``) is skipped. The room is the train
+  captions' ``room_of_furniture``.
 """
 
 from __future__ import annotations
@@ -17,10 +25,12 @@ from __future__ import annotations
 import json
 import re
 from collections import Counter
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from vista_mani.agents.nav.commonsense import CommonsenseScorer, _find
 from vista_mani.agents.vista.captions.base import Captioner
 from vista_mani.paths import model_file
 
@@ -79,7 +89,13 @@ class TemplateCaptioner(Captioner):
 
     name = "template"
 
-    def __init__(self, priors: str | None = None, localizer=None, min_pixels: int = 150):
+    def __init__(
+        self,
+        priors: str | None = None,
+        localizer=None,
+        min_pixels: int = 150,
+        cooccurrence: str | None = None,
+    ):
         p = Path(priors or DEFAULT_PRIORS)
         if not p.is_file():
             raise FileNotFoundError(
@@ -89,6 +105,8 @@ class TemplateCaptioner(Captioner):
         self.localizer = localizer
         self.min_pixels = int(min_pixels)
         self.fallbacks = 0
+        self._cooccurrence = cooccurrence
+        self._commonsense: CommonsenseScorer | None = None  # loaded on the first immediate()
 
     def _label(self, goal: str, category: str | None) -> str | None:
         if category and category in self.priors["room_of_goal"]:
@@ -124,3 +142,51 @@ class TemplateCaptioner(Captioner):
         room = self.priors["room_of_furniture"].get(seen[0], "room")
         parts = [article(f) for f in seen] + [with_article(goal)]
         return f"{article(room)} with " + " and ".join(parts)
+
+    # ------------------------------------------------------------ immediate goal
+    def _priors_cs(self) -> CommonsenseScorer:
+        """The commonsense tables (its ``stats``) and goal-category lookup; no model is loaded."""
+        if self._commonsense is None:
+            self._commonsense = CommonsenseScorer(self._cooccurrence)
+        return self._commonsense
+
+    def immediate_ranking(self, goal: str, category: str | None = None) -> list[str]:
+        """Every furniture noun ("TV stand", "dresser", ...), the one the goal is most likely near
+        first (the rule is in the module docstring)."""
+        cs = self._priors_cs()
+        stats = cs.stats
+        noun = {k: v[0] for k, v in stats["furniture_nouns"].items()}  # "tv_stand" -> "TV stand"
+        key_of = {mention: k for k, ns in stats["furniture_nouns"].items() for mention in ns}
+        order: list[str] = []
+        for _, mention in _find(goal, list(key_of)):
+            if key_of[mention] not in order:
+                order.append(key_of[mention])
+        cat = category if category in stats["lift"] else None
+        if cat is None:
+            label = self._label(goal, category)
+            cat = label if label in stats["lift"] else cs.goal_category(goal)
+        if cat is not None and cat in stats["lift"]:
+            lift = stats["lift"][cat]
+            ranked = sorted(noun, key=lambda k: (-float(lift.get(k, 0.0)), k))
+        else:
+            furn = self.priors["furniture_of_goal"].get(self._label(goal, category) or "")
+            near = stats.get("p_near_any", {})
+            ranked = [k for k, n in noun.items() if n == furn]
+            ranked += sorted(noun, key=lambda k: (-float(near.get(k, 0.0)), k))
+        for k in ranked:
+            if k not in order:
+                order.append(k)
+        return [noun[k] for k in order]
+
+    def immediate(
+        self, goal: str, category: str | None = None, exclude: Sequence[str] = ()
+    ) -> tuple[str, str]:
+        """(furniture noun, caption) of the immediate goal, e.g. ("dresser", "a bedroom with a
+        dresser"): the first of :meth:`immediate_ranking` not in ``exclude`` (caption nouns or
+        co-occurrence keys, any case); the first overall when everything is excluded."""
+        ranking = self.immediate_ranking(goal, category)
+        skip = {e.lower().replace("_", " ") for e in exclude}
+        left = [f for f in ranking if f.lower() not in skip]
+        furn = (left or ranking)[0]
+        room = self.priors["room_of_furniture"].get(furn, "room")
+        return furn, f"{article(room)} with {article(furn)}"

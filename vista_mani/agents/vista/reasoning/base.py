@@ -20,6 +20,14 @@ from dataclasses import dataclass, field
 
 STAGES = ("goal grounding", "perceptual verification", "decision justification")
 STOP = "STOP"
+EXPLORE = "EXPLORE"
+CLOSER = "CLOSER"
+KINDS = ("frontier", "instance", "explore", "stop", "closer")
+"""What a candidate is: a frontier to explore, a goal-map instance to approach, the explore
+option against the instances, Stop at a verified instance, or a closer look instead of Stop."""
+VERDICTS = ("accept", "closer", "reject")
+"""Stage 2's verdict on an instance or a Stop: trust it, look again from closer / another
+viewpoint, or give it up."""
 
 
 class ReasonerError(ValueError):
@@ -28,13 +36,15 @@ class ReasonerError(ValueError):
 
 @dataclass(frozen=True)
 class Candidate:
-    """One option: a letter key ("A".."D") for a waypoint / direction, or ``STOP``."""
+    """One option: a letter key ("A".."D") for a frontier or an instance, ``EXPLORE``, ``STOP``."""
 
     key: str
     description: str
     cues: tuple[tuple[str, float], ...] = ()
     """Numeric cues behind the description (attention, commonsense, distance_m, ...) for the
     ``rules`` backend; the LM backends read the description text only."""
+    kind: str = "frontier"
+    """One of :data:`KINDS`."""
 
     def cue(self, name: str, default: float = 0.0) -> float:
         return dict(self.cues).get(name, default)
@@ -52,6 +62,11 @@ class ReasoningInput:
     mode: str = "static"
     """The scheduler's imagination mode this step (static / dynamic)."""
     caption: str = ""
+    decision: str = "explore"
+    """Which decision this is: ``explore`` (choose a frontier), ``approach`` (an instance or keep
+    exploring) or ``stop`` (Stop at a verified instance or look closer)."""
+    immediate: str = ""
+    """The immediate goal of dynamic imagination (furniture the goal is likely near), if any."""
 
     @property
     def keys(self) -> list[str]:
@@ -65,6 +80,8 @@ class ReasoningOutput:
     trace: dict[str, str] = field(default_factory=dict)
     text: str = ""
     backend: str = ""
+    verdicts: dict[str, str] = field(default_factory=dict)
+    """Stage 2's verdict (:data:`VERDICTS`) per instance / Stop candidate key."""
 
     def entropy(self) -> float:
         """Normalised entropy of ``probs`` in [0, 1] (the scheduler's uncertainty term)."""
@@ -95,8 +112,12 @@ SYSTEM = (
 def build_prompt(inp: ReasoningInput, cot: bool = True) -> str:
     """The user prompt shared by every LM backend (and by the fine-tuning traces)."""
     lines = [f"Instruction: {inp.instruction}"]
+    if inp.decision != "explore":
+        lines.append(f"Decision: {inp.decision}")
     if inp.caption:
         lines.append(f"Imagined goal ({inp.mode} imagination): {inp.caption}")
+    if inp.immediate:
+        lines.append(f"Immediate goal: the {inp.immediate}")
     if inp.attention:
         lines.append(f"Attention map: {inp.attention}")
     if inp.depth:

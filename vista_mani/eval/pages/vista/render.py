@@ -92,10 +92,29 @@ def intro(results: VistaResults) -> list[str]:
             if cal
             else "(uncalibrated defaults). "
         )
-        + "Nothing was tuned on val. The full baseline tables (180 val episodes, 48 per Pasture "
-        "split, per-category breakdowns) are in [baselines.md](baselines.md).",
+        + "The full baseline tables (180 val episodes, 48 per Pasture split, per-category "
+        "breakdowns) are in [baselines.md](baselines.md).",
         "",
+        *VAL_INFORMED,
     ]
+
+
+VAL_INFORMED = [
+    "**What val runs informed** (every threshold, weight and checkpoint was chosen on train or "
+    "held-out train apartments; these design changes followed observations on val runs):",
+    "",
+    "- commit 221d244 (2026-12-14): the reasoner's attention cue became the peak of A_t per "
+    "direction instead of a band mean, after val ablation runs in which `cot=false` and "
+    "`ais=false` gave trajectories identical to VISTA's;",
+    "- issue 13: CoW's `min_stop_share` default went to 0 after it cost the ground-truth localizer "
+    "2 of 180 val episodes (disclosed in [baselines.md](baselines.md));",
+    "- issue 14: the present design (goal-conditioned filter, alignment memory, final-goal s_t, "
+    "immediate-goal dynamic mode, the reasoner over explore / approach / verify / stop) answers "
+    "the issue's val observations (ablations changing 0-8 of 36 val trajectories, the filter "
+    "ignoring the goal); its weights and thresholds were set on the 48 held-out train episodes "
+    "printed by `python -m vista_mani.offline.heldout` (apartments train_000, 010, ..., 050).",
+    "",
+]
 
 
 def objectnav_lines(section: ObjectNavSection | None) -> list[str]:

@@ -1,0 +1,51 @@
+"""Held-out TRAIN episodes for closed-loop tuning of agents (never val).
+
+Why: agent weights and thresholds must be chosen without looking at val, on apartments that the
+learned models did not train on. The localizer and filter trainers hold out every 10th train
+apartment (sorted ids: train_000, train_010, ..., train_050); this picks ObjectNav episodes there
+so that every category appears equally often: apartment i of the held-out ones contributes its
+first episode of each of ``per_apartment`` categories, starting at category ``i * per_apartment``
+(mod 12) in sorted order.
+
+``python -m vista_mani.offline.heldout`` prints the ids (space-separated, for
+``vista-mani eval --split train --episode-ids ...``).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from vista_mani.envs.episodes.io import load_split
+
+HOLDOUT_EVERY = 10
+"""Every this-many-th train apartment (sorted ids) is held out, as in the model trainers."""
+
+
+def heldout_objectnav_ids(per_apartment: int = 8, every: int = HOLDOUT_EVERY) -> list[str]:
+    """The held-out train ObjectNav episode ids (see the module docstring), in a fixed order."""
+    eps = load_split("train").episodes
+    scenes = sorted({e["scene"] for e in eps})
+    held = [s for i, s in enumerate(scenes) if i % every == 0]
+    cats = sorted({e["object_type"] for e in eps})
+    first: dict[tuple[str, str], str] = {}
+    for e in eps:
+        first.setdefault((e["scene"], e["object_type"]), e["id"])
+    out = []
+    for i, scene in enumerate(held):
+        for j in range(per_apartment):
+            key = (scene, cats[(i * per_apartment + j) % len(cats)])
+            if key in first:
+                out.append(first[key])
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--per-apartment", type=int, default=8)
+    args = p.parse_args(argv)
+    print(" ".join(heldout_objectnav_ids(args.per_apartment)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
