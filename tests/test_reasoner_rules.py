@@ -57,7 +57,7 @@ def _stop(agreement: float, memory: float = -1.0, attempts: int = 0) -> Reasonin
 
 
 def test_stop_happens_only_when_stage_two_accepts():
-    r = RulesReasoner()
+    r = RulesReasoner(reject_support=0.1)
     assert r.reason(_stop(0.8)).choice == "STOP"
     low = r.reason(_stop(0.0))
     assert low.choice == "CLOSER" and low.verdicts["STOP"] == "closer"
@@ -67,12 +67,17 @@ def test_stop_happens_only_when_stage_two_accepts():
     assert r.reason(_stop(0.0, memory=0.9)).choice == "STOP"  # the memory saw it aligned
     # no filter at all (agreement and memory unknown): the localizer's close look decides
     assert r.reason(_stop(-1.0)).choice == "STOP"
+    # the shipped default never rejects on the filter alone: after the closer looks it accepts
+    assert RulesReasoner().reason(_stop(0.0, attempts=2)).choice == "STOP"
+    assert RulesReasoner().reason(_stop(0.0)).choice == "CLOSER"
     # cot=false: no verification stage, Stop whenever offered
     assert r.reason(_stop(0.0), cot=False).choice == "STOP"
     assert "filter agrees" in low.trace[STAGES[1]]
 
 
-def _approach(filter_a: float, confirmed_a: float, frames: float = 3.0) -> ReasoningInput:
+def _approach(
+    filter_a: float, confirmed_a: float, frames: float = 3.0, dist: float = 3.0
+) -> ReasoningInput:
     a = Candidate(
         "A",
         "instance",
@@ -81,7 +86,7 @@ def _approach(filter_a: float, confirmed_a: float, frames: float = 3.0) -> Reaso
             ("logodds", 2.0),
             ("filter", filter_a),
             ("frames", frames),
-            ("distance_m", 3.0),
+            ("distance_m", dist),
         ),
         kind="instance",
     )
@@ -90,7 +95,7 @@ def _approach(filter_a: float, confirmed_a: float, frames: float = 3.0) -> Reaso
 
 
 def test_approach_or_explore_follows_the_filter():
-    r = RulesReasoner()
+    r = RulesReasoner(reject_support=0.1)
     assert r.reason(_approach(0.9, 1.0)).choice == "A"
     # the filter looked at the instance and saw nothing: rejected, keep exploring
     out = r.reason(_approach(0.02, 1.0))
@@ -100,6 +105,12 @@ def test_approach_or_explore_follows_the_filter():
     assert r.reason(_approach(0.02, 1.0, frames=1.0)).verdicts["A"] != "reject"
     # cot=false: raw scores, no rejection
     assert r.reason(_approach(0.02, 1.0), cot=False).choice == "A"
+    # the shipped default (reject_support 0) never rejects; a weak filter only lowers the score,
+    # so a far unconfirmed instance the filter does not support loses to exploring
+    d = RulesReasoner()
+    assert d.reason(_approach(0.02, 1.0)).choice == "A"
+    assert d.reason(_approach(0.02, 0.0, dist=7.0)).choice == "EXPLORE"
+    assert d.reason(_approach(0.9, 0.0, dist=7.0)).choice == "A"
 
 
 def _frontiers(mode: str) -> ReasoningInput:

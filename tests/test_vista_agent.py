@@ -57,10 +57,11 @@ def test_closed_loop_writes_a_readable_trace(play):
     assert len(tr) == len(actions)
     assert {r["mode"] for r in tr} <= {"static", "dynamic"}
     assert all(0.0 <= r["u"] <= 1.0 and -1.0 <= r["s"] <= 1.0 for r in tr)
-    for r in tr:  # static: the final goal's caption; dynamic: the immediate goal's, with the goal
-        assert r["caption"].endswith("mug")
-        if r["mode"] == "dynamic":
-            assert r["immediate"] and f"with a {r['immediate']} and" in r["caption"]
+    for r in tr:  # static: the final goal's caption; dynamic: the immediate goal's
+        if r["mode"] == "static":
+            assert r["caption"].endswith("mug")
+        else:
+            assert r["immediate"] and r["caption"].endswith(f"with a {r['immediate']}")
     assert all({"localizer", "filter", "memory", "total"} <= set(r["latency_ms"]) for r in tr)
     assert "inpaint" in tr[0]["latency_ms"] and "imagine" in tr[0]["latency_ms"]
     explored = [r for r in tr if r["choice"]]
@@ -165,15 +166,17 @@ def _stop_episode(models, box_world, run_episode, filter_value: float | None, **
     return actions, stops
 
 
-def test_stop_goes_through_stage_two_and_the_filter_can_veto_it(models, box_world, run_episode):
+def test_stop_goes_through_stage_two_and_the_filter_can_delay_it(models, box_world, run_episode):
     from vista_mani.envs.actions import STOP as STOP_ACTION
 
     agree, stops = _stop_episode(models, box_world, run_episode, 1.0)
     assert agree[-1] == STOP_ACTION and stops[-1]["verdicts"]["STOP"] == "accept"
     veto, stops = _stop_episode(models, box_world, run_episode, 0.0)
     verdicts = [d["verdicts"]["STOP"] for d in stops]
-    assert verdicts[:2] == ["closer", "closer"] and "reject" in verdicts
-    assert len(veto) > len(agree)  # the filter's veto kept the agent going
+    # a disagreeing filter sends the agent to look again twice (another viewpoint each time)
+    # before the localizer's repeated close views are accepted (the shipped reject_support 0)
+    assert verdicts[:3] == ["closer", "closer", "accept"] and veto[-1] == STOP_ACTION
+    assert len(veto) > len(agree)  # the filter's doubt cost steps: it changed the actions
     # without the verification stage (cot=false) the same disagreeing filter cannot veto
     raw, stops = _stop_episode(models, box_world, run_episode, 0.0, cot=False)
     assert raw[-1] == STOP_ACTION and stops[-1]["verdicts"]["STOP"] == "accept"

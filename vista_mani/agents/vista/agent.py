@@ -51,7 +51,7 @@ from vista_mani.agents.nav.goal_map import CANDIDATE, FrameEvidence, GoalInstanc
 from vista_mani.agents.nav.mapping import Pose2D
 from vista_mani.agents.vista.ais import ImaginationScheduler, resolve_thresholds
 from vista_mani.agents.vista.alignment_memory import AlignmentMemory
-from vista_mani.agents.vista.captions.template import TemplateCaptioner, with_article
+from vista_mani.agents.vista.captions.template import TemplateCaptioner
 from vista_mani.agents.vista.imagination.base import Imaginer, make_imaginer
 from vista_mani.agents.vista.immediate import furniture_points, searched_furniture
 from vista_mani.agents.vista.perception import (
@@ -343,13 +343,13 @@ class VistaPolicy(CowPolicy):
             self.t, self.inpaint_every, self.alignment.inpainted is not None
         )
         if self.alignment.imagines and mode == "dynamic" and (refresh or not self._immediate[1]):
-            noun, caption = self.captioner.immediate(
+            # the immediate goal itself ("a kitchen with a counter"), not the final goal: the two
+            # modes imagine different things
+            self._immediate = self.captioner.immediate(
                 self.goal,
                 self.category,
                 exclude=searched_furniture(self.commonsense_cue, self.ais.positions),
             )
-            # the goal rides along, as in the filter's training captions ("... and a mug")
-            self._immediate = (noun, f"{caption} and {with_article(self.goal)}")
         attention, similarity = self.alignment.attend(
             as_rgb8(obs["rgb"]),
             evidence.shape,

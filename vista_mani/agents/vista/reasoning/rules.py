@@ -61,7 +61,7 @@ class RulesReasoner(Reasoner):
         temperature: float = 0.5,
         verify_ratio: float = 0.5,
         accept_support: float = 0.35,
-        reject_support: float = 0.1,
+        reject_support: float = 0.0,
         memory_accept: float = 0.7,
         closer_limit: int = 2,
         explore_value: float = -2.0,
