@@ -256,5 +256,3 @@ def test_thresholds_come_from_options_then_calibration(monkeypatch):
     monkeypatch.setattr(ais, "load_thresholds", lambda: {"tau_u": 0.3})
     assert ais.resolve_thresholds(None, None) == (0.3, ais.DEFAULT_TAU)
     assert ais.resolve_thresholds(None, 0.6) == (0.3, 0.6)
-
-

@@ -83,8 +83,8 @@ def intro(results: VistaResults) -> list[str]:
         "CPU; the seed paper's numbers are in separate, labelled blocks.",
         "",
         "VISTA runs with its embedded defaults: the `rules` reasoner, the shipped diffusion imaginer "
-        "(8 DDIM steps in the agent), the shipped Perceptual Alignment Filter, the learned text "
-        f"localizer, and AIS thresholds tau_u = {cal.get('tau_u', 0.5):.3f}, tau_s = "
+        "(8 DDIM steps in the agent), the shipped goal-conditioned Perceptual Alignment Filter, the "
+        f"learned localizer (v2), and AIS thresholds tau_u = {cal.get('tau_u', 0.5):.3f}, tau_s = "
         f"{cal.get('tau_s', 0.5):.3f} "
         + (
             f"calibrated on {cal.get('episodes')} {cal.get('split')} episodes "
