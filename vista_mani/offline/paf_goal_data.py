@@ -41,6 +41,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 FORMAT = "vista-mani-paf-goal-data"
 PARTS = ("train", "holdout", "val")
@@ -253,7 +254,7 @@ def build(cfg: GoalDataConfig, parts=PARTS, progress: bool = True) -> dict:
         ]
         res = {"inpaint": np.zeros_like(views), "swap_inpaint": np.zeros_like(views)}
         t0, n_made = time.time(), 0
-        bar = _bar(len(jobs), f"inpaint {part}", progress)
+        bar = tqdm(total=len(jobs), desc=f"inpaint {part}", file=sys.stderr, disable=not progress)
         for c0 in range(0, len(jobs), cfg.chunk):
             job = jobs[c0 : c0 + cfg.chunk]
             cpath = chunks / f"{part}_{c0 // cfg.chunk:04d}.npy"
@@ -344,22 +345,6 @@ def _imagine_all(work: Path, imaginer, manifest: dict, key: str, parts) -> None:
     )
     (work / "imagined_sd.tmp.npz").replace(path)
     manifest.update(sd_key=key, captions=len(names))
-
-
-class _NoBar:
-    def update(self, n: int) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def _bar(total: int, desc: str, enabled: bool):
-    if not enabled:
-        return _NoBar()
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, file=sys.stderr, dynamic_ncols=True)
 
 
 def load(work: str | Path, part: str) -> dict[str, np.ndarray]:

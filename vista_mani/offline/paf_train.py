@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from vista_mani.agents.vista.imagination.base import caption_seed
 from vista_mani.agents.vista.models import paf as P
@@ -94,7 +95,12 @@ def imagined_inputs(
     uniq = list(dict.fromkeys(caps))
     batch = 32
     it = range(0, len(uniq), batch)
-    bar = _bar(len(uniq) + len(data["obs_rgb"]), f"imagine {split} ({imaginer.name})", progress)
+    bar = tqdm(
+        total=len(uniq) + len(data["obs_rgb"]),
+        desc=f"imagine {split} ({imaginer.name})",
+        file=sys.stderr,
+        disable=not progress,
+    )
     t0 = time.time()
     by_cap: dict[str, np.ndarray] = {}
     for s in it:
@@ -129,22 +135,6 @@ def imagined_inputs(
     np.savez_compressed(tmp, **out)
     tmp.replace(path)
     return out
-
-
-class _NoBar:
-    def update(self, n: int) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def _bar(total: int, desc: str, enabled: bool):
-    if not enabled:
-        return _NoBar()
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, file=sys.stderr, dynamic_ncols=True)
 
 
 # ----------------------------------------------------------------------------- goal sets
