@@ -144,6 +144,7 @@ PHRASINGS = {
     "pass_side": PASS_SIDE,
     "goal": GOAL,
     "goal_room": GOAL_ROOM,
+    "joiners": JOINERS,
 }
 
 
@@ -318,11 +319,37 @@ def is_salient(inst: Instance, distance: float) -> bool:
 # ----------------------------------------------------------------------------- composing
 @dataclass
 class Clause:
+    """One clause of an instruction; ``label`` is its sub-instruction (see :func:`sub_instruction`)."""
+
     kind: str  # start, orient, turn, door, pass, goal
     path_index: int
     text: str
     optional: bool = False
     instance_id: str | None = None
+    label: dict | None = None
+
+
+#: sub-instruction kinds of the gold labels (``sub_instructions`` in the R2R episode files)
+SUB_KINDS = ("turn", "leave", "enter", "pass", "stop")
+
+
+def sub_instruction(
+    kind: str,
+    *,
+    direction: str | None = None,
+    room: str | None = None,
+    landmark: str | None = None,
+    side: str | None = None,
+) -> dict:
+    """The gold label of one clause: what a parser must recover from its text.
+
+    ``turn``: ``direction`` (left / right / around / sharp left / sharp right); ``leave`` and
+    ``enter``: ``room`` (a doorway clause is an ``enter``); ``pass``: ``landmark`` and ``side``
+    (left / right / None); ``stop``: ``landmark`` and ``room`` (None unless said). Unused fields are
+    None so that every label has the same five keys."""
+    if kind not in SUB_KINDS:
+        raise ValueError(f"sub_instruction: kind {kind!r} is not one of {SUB_KINDS}")
+    return {"kind": kind, "direction": direction, "room": room, "landmark": landmark, "side": side}
 
 
 def instruction_rng(route) -> np.random.Generator:
@@ -335,7 +362,10 @@ def _pick(rng: np.random.Generator, options) -> str:
     return options[int(rng.integers(len(options)))]
 
 
-def _clauses(route, scene: SceneSpec, rng: np.random.Generator) -> list[Clause]:
+def _clauses(
+    route, scene: SceneSpec, rng: np.random.Generator, phrasings: dict | None = None
+) -> list[Clause]:
+    ph = PHRASINGS if phrasings is None else phrasings
     types = {r.id: r.type for r in scene.rooms}
     path = np.asarray(route.path, dtype=float)
     last = len(path) - 1
@@ -344,15 +374,43 @@ def _clauses(route, scene: SceneSpec, rng: np.random.Generator) -> list[Clause]:
     orient = describe_orientation(route.start_yaw, first_direction(path))
     if orient is not None:
         # facing away from the route is always said; a quarter turn may be left to the reader
-        clauses.append(Clause("orient", 0, _pick(rng, ORIENT[orient]), optional=orient != "around"))
+        clauses.append(
+            Clause(
+                "orient",
+                0,
+                _pick(rng, ph["orient"][orient]),
+                optional=orient != "around",
+                label=sub_instruction("turn", direction=orient),
+            )
+        )
     # "leave the bedroom" either opens the instruction or comes right before the first doorway
     leave_at = route.doors[0].path_index if route.doors and rng.random() < 0.5 else 0
-    clauses.append(Clause("start", leave_at, _pick(rng, START).format(room=start_room)))
+    clauses.append(
+        Clause(
+            "start",
+            leave_at,
+            _pick(rng, ph["start"]).format(room=start_room),
+            label=sub_instruction("leave", room=start_room),
+        )
+    )
     for t in path_turns(path):
-        clauses.append(Clause("turn", t.path_index, _pick(rng, TURN[t.word])))
-    for d in route.doors:
         clauses.append(
-            Clause("door", d.path_index, _pick(rng, DOOR).format(room=room_name(types[d.to_room])))
+            Clause(
+                "turn",
+                t.path_index,
+                _pick(rng, ph["turn"][t.word]),
+                label=sub_instruction("turn", direction=t.word),
+            )
+        )
+    for d in route.doors:
+        to_room = room_name(types[d.to_room])
+        clauses.append(
+            Clause(
+                "door",
+                d.path_index,
+                _pick(rng, ph["door"]).format(room=to_room),
+                label=sub_instruction("enter", room=to_room),
+            )
         )
     for lm in route.landmarks:
         inst = scene.instance(lm.instance_id)
@@ -365,24 +423,30 @@ def _clauses(route, scene: SceneSpec, rng: np.random.Generator) -> list[Clause]:
             continue
         name = _pick(rng, distinctive_phrases(inst, scene))
         if lm.side is not None and rng.random() < 0.6:
-            text = _pick(rng, PASS_SIDE).format(lm=name, side=lm.side)
+            text = _pick(rng, ph["pass_side"]).format(lm=name, side=lm.side)
+            label = sub_instruction("pass", landmark=name, side=lm.side)
         else:
-            text = _pick(rng, PASS).format(lm=name)
-        clauses.append(Clause("pass", lm.path_index, text, optional=True, instance_id=inst.id))
+            text = _pick(rng, ph["pass"]).format(lm=name)
+            label = sub_instruction("pass", landmark=name)
+        clauses.append(
+            Clause("pass", lm.path_index, text, optional=True, instance_id=inst.id, label=label)
+        )
     goal_inst = scene.instance(route.goal_landmark)
     name = _pick(rng, distinctive_phrases(goal_inst, scene))
     goal_room = room_name(types[route.rooms[-1]])
     if rng.random() < 0.4:
-        goal_text = _pick(rng, GOAL_ROOM).format(lm=name, room=goal_room)
+        goal_text = _pick(rng, ph["goal_room"]).format(lm=name, room=goal_room)
+        goal_label = sub_instruction("stop", landmark=name, room=goal_room)
     else:
-        goal_text = _pick(rng, GOAL).format(lm=name)
-    clauses.append(Clause("goal", last, goal_text, instance_id=goal_inst.id))
+        goal_text = _pick(rng, ph["goal"]).format(lm=name)
+        goal_label = sub_instruction("stop", landmark=name)
+    clauses.append(Clause("goal", last, goal_text, instance_id=goal_inst.id, label=goal_label))
     order = {"orient": 0, "start": 1, "turn": 2, "door": 3, "pass": 4, "goal": 5}
     clauses.sort(key=lambda c: (c.path_index, order[c.kind]))
     return clauses
 
 
-def _join(texts: list[str], rng: np.random.Generator) -> str:
+def _join(texts: list[str], rng: np.random.Generator, joiners=JOINERS) -> str:
     """Clauses joined into sentences of at most two clauses (R2R's short imperative sentences)."""
     out = ""
     in_sentence = 0
@@ -391,7 +455,7 @@ def _join(texts: list[str], rng: np.random.Generator) -> str:
             out = t[0].upper() + t[1:]
             in_sentence = 1
             continue
-        j = ". " if in_sentence >= 2 else _pick(rng, JOINERS)
+        j = ". " if in_sentence >= 2 else _pick(rng, joiners)
         if j == ". ":
             out += ". " + t[0].upper() + t[1:]
             in_sentence = 1
@@ -405,9 +469,19 @@ def word_count(text: str) -> int:
     return len(text.split())
 
 
-def compose(route, scene: SceneSpec, rng: np.random.Generator) -> tuple[str, list[str]]:
-    """One instruction and the ids of the instances it names."""
-    clauses = _clauses(route, scene, rng)
+def compose_labeled(
+    route, scene: SceneSpec, rng: np.random.Generator, phrasings: dict | None = None
+) -> tuple[str, list[str], list[dict]]:
+    """One instruction, the ids of the instances it names and its gold sub-instructions in order.
+
+    Each label is :func:`sub_instruction`'s dict plus ``clause``: the clause's own text as it appears
+    in the instruction (lower case where the joiner did not capitalise it), so that a tagger can
+    align labels to tokens; the data set files drop ``clause``.
+    ``phrasings`` (default :data:`PHRASINGS`) is the table of clause phrasings and joiners; the
+    ``val_unseen_phrasing`` split passes a disjoint one. The labels cost no random draws, so the
+    texts are those of the generator before labels existed."""
+    ph = PHRASINGS if phrasings is None else phrasings
+    clauses = _clauses(route, scene, rng, ph)
     optional = [c for c in clauses if c.optional]
     # keep a random subset of the optional clauses (at most 3 landmarks), then fix the length
     n_pass = sum(c.kind == "pass" for c in optional)
@@ -425,7 +499,7 @@ def compose(route, scene: SceneSpec, rng: np.random.Generator) -> tuple[str, lis
     rng.shuffle(spare)
 
     def text_of(cs):
-        return _join([c.text for c in cs], rng_join)
+        return _join([c.text for c in cs], rng_join, ph["joiners"])
 
     seed = int(rng.integers(2**31))
     rng_join = np.random.default_rng(seed)
@@ -443,32 +517,52 @@ def compose(route, scene: SceneSpec, rng: np.random.Generator) -> tuple[str, lis
         used.remove(drop[-1])
         rng_join = np.random.default_rng(seed)
         text = text_of(used)
-    return text, [c.instance_id for c in used if c.instance_id]
+    return (
+        text,
+        [c.instance_id for c in used if c.instance_id],
+        [dict(c.label, clause=c.text) for c in used],
+    )
+
+
+def compose(route, scene: SceneSpec, rng: np.random.Generator) -> tuple[str, list[str]]:
+    """One instruction and the ids of the instances it names."""
+    text, refs, _ = compose_labeled(route, scene, rng)
+    return text, refs
+
+
+def make_labeled_instructions(
+    route, scene: SceneSpec, rng: np.random.Generator, k: int = 3, phrasings: dict | None = None
+) -> list[tuple[str, list[str], list[dict]]]:
+    """``k`` different instructions, each with the instance ids it mentions and its gold labels."""
+    ph = PHRASINGS if phrasings is None else phrasings
+    out: list[tuple[str, list[str], list[dict]]] = []
+    seen = set()
+    for _ in range(20 * k):
+        text, refs, labels = compose_labeled(route, scene, rng, ph)
+        if text in seen:
+            continue
+        seen.add(text)
+        out.append((text, refs, labels))
+        if len(out) == k:
+            break
+    # a route with almost nothing to vary: still give k distinct strings (same clauses, same labels)
+    waits = ph.get("padding", ("and wait there", "then stop"))
+    while len(out) < k:
+        text, refs, labels = out[len(out) % len(out)]
+        extra = f"{text[:-1]} {waits[0]}."
+        if extra not in seen:
+            seen.add(extra)
+            out.append((extra, refs, labels))
+        else:
+            out.append((f"{text[:-1]}, {waits[1]}.", refs, labels))
+    return out
 
 
 def make_instructions_with_refs(
     route, scene: SceneSpec, rng: np.random.Generator, k: int = 3
 ) -> list[tuple[str, list[str]]]:
     """``k`` different instructions, each with the instance ids it mentions."""
-    out: list[tuple[str, list[str]]] = []
-    seen = set()
-    for _ in range(20 * k):
-        text, refs = compose(route, scene, rng)
-        if text in seen:
-            continue
-        seen.add(text)
-        out.append((text, refs))
-        if len(out) == k:
-            break
-    while len(out) < k:  # a route with almost nothing to vary: still give k distinct strings
-        text, refs = out[len(out) % len(out)]
-        extra = f"{text[:-1]} and wait there."
-        if extra not in seen:
-            seen.add(extra)
-            out.append((extra, refs))
-        else:
-            out.append((f"{text[:-1]}, then stop.", refs))
-    return out
+    return [(t, r) for t, r, _ in make_labeled_instructions(route, scene, rng, k)]
 
 
 def make_instructions(route, scene: SceneSpec, rng: np.random.Generator, k: int = 3) -> list[str]:
