@@ -15,7 +15,10 @@ Per task (``task`` field):
   first of them) and ``description_clauses`` (the clauses of each text).
 * ``r2r``: adds :data:`R2R_FIELDS`: ``goal_position`` [x, y, z], ``reference_path`` (>= 2 [x, y, z]
   points), ``instructions`` (:data:`INSTRUCTIONS_PER_EPISODE` texts) and ``instruction`` (the first);
-  also the route's facts ``rooms``, ``room_ids``, ``doors``, ``landmarks``, ``goal_landmark``.
+  also the route's facts ``rooms``, ``room_ids``, ``doors``, ``landmarks``, ``goal_landmark``, and
+  ``sub_instructions``: per instruction the list of its gold labels in order, each a dict with the
+  keys :data:`R2R_LABEL_KEYS` (``kind`` in :data:`R2R_LABEL_KINDS`, ``stop`` last and only last),
+  for scoring instruction parsers; the evaluation never gives them to a policy.
   ``object_type`` is ``"route"``, ``target_instance_id`` empty, ``target_position`` the goal.
 """
 
@@ -38,8 +41,16 @@ LANGOBJECTNAV_SPLITS: tuple[str, ...] = (
     LANG_SPLITS + tuple(f"train_{s}" for s in LANG_SPLITS) + ("mini",)
 )
 """The Pasture splits on val scenes, the same on train scenes (``train_<split>``), and ``mini``."""
-R2R_SPLITS: tuple[str, ...] = ("train", "val_seen", "val_unseen", "test", "mini")
-"""R2R splits; ``mini`` is the first episodes of ``val_unseen``."""
+R2R_SPLITS: tuple[str, ...] = (
+    "train",
+    "val_seen",
+    "val_unseen",
+    "val_unseen_phrasing",
+    "test",
+    "mini",
+)
+"""R2R splits; ``val_unseen_phrasing`` is val_unseen's routes with held-out wording, ``mini`` the
+first episodes of ``val_unseen``."""
 
 OBJECTNAV_SUCCESS_DISTANCE = 1.0
 """ObjectNav / described objects: horizontal distance (m) from the agent's axis to the target's surface."""
@@ -73,7 +84,18 @@ REQUIRED_FIELDS: dict[str, type | tuple[type, ...]] = {
 }
 """The fields every task's record has, with their JSON types."""
 
-R2R_FIELDS: tuple[str, ...] = ("goal_position", "reference_path", "instructions", "instruction")
+R2R_FIELDS: tuple[str, ...] = (
+    "goal_position",
+    "reference_path",
+    "instructions",
+    "instruction",
+    "sub_instructions",
+)
+R2R_LABEL_KINDS: tuple[str, ...] = ("turn", "leave", "enter", "pass", "stop")
+"""Kinds of R2R's gold sub-instruction labels (the instruction generator's ``SUB_KINDS``)."""
+R2R_LABEL_KEYS: tuple[str, ...] = ("kind", "direction", "room", "landmark", "side")
+#: the field a label of each kind must fill (a non-empty string)
+_LABEL_NEEDS = {"turn": "direction", "leave": "room", "enter": "room", "pass": "landmark"}
 
 
 class EpisodeError(ValueError):
@@ -170,3 +192,26 @@ def validate_r2r_episode(ep: dict, where: str = "episode") -> None:
         )
     if ep["instruction"] != texts[0]:
         raise EpisodeError(f"{where} {eid}: field 'instruction' is not instructions[0]")
+    _validate_sub_instructions(ep["sub_instructions"], f"{where} {eid}")
+
+
+def _validate_sub_instructions(labels, where: str) -> None:
+    """Gold labels: one list per instruction, each label's five keys, a known kind, ``stop`` last."""
+    field = "field 'sub_instructions'"
+    if not isinstance(labels, list) or len(labels) != INSTRUCTIONS_PER_EPISODE:
+        raise EpisodeError(f"{where}: {field} must be {INSTRUCTIONS_PER_EPISODE} lists of labels")
+    for i, seq in enumerate(labels):
+        if not isinstance(seq, list) or not seq:
+            raise EpisodeError(f"{where}: {field}[{i}] must be a non-empty list, got {seq!r}")
+        for j, lab in enumerate(seq):
+            at = f"{where}: {field}[{i}][{j}]"
+            if not isinstance(lab, dict) or set(lab) != set(R2R_LABEL_KEYS):
+                raise EpisodeError(f"{at} must be a dict with exactly the keys {R2R_LABEL_KEYS}")
+            kind = lab["kind"]
+            if kind not in R2R_LABEL_KINDS:
+                raise EpisodeError(f"{at}: kind {kind!r} is not one of {R2R_LABEL_KINDS}")
+            if (kind == "stop") != (j == len(seq) - 1):
+                raise EpisodeError(f"{at}: kind {kind!r}; the last label, and only it, is 'stop'")
+            need = _LABEL_NEEDS.get(kind, "landmark")
+            if not isinstance(lab[need], str) or not lab[need]:
+                raise EpisodeError(f"{at}: a {kind!r} label needs {need!r}, got {lab[need]!r}")

@@ -65,9 +65,11 @@ class VistaR2REnv(VistaObjectNavEnv):
 
     **Randomizations:**
     The episode (scene, start on the 0.25 m lattice, start yaw, goal, reference path, instructions) comes
-    from the R2R data set of ``split`` (``train``, ``val_seen``, ``val_unseen`` (default), ``test``,
-    ``mini``); ``reset(options={"episode": ep})`` plays a given episode, otherwise one is drawn from the
-    split by the reset seed. The scene is rebuilt only when it changes.
+    from the R2R data set of ``split`` (:data:`~vista_mani.envs.episodes.schema.R2R_SPLITS`:
+    ``train``, ``val_seen``, ``val_unseen`` (default), ``val_unseen_phrasing`` (val_unseen's routes,
+    held-out wording), ``test``, ``mini``; an unknown name fails when the file is loaded, listing the
+    available splits); ``reset(options={"episode": ep})`` plays a given episode, otherwise one is
+    drawn from the split by the reset seed. The scene is rebuilt only when it changes.
 
     **Success Conditions:**
     The agent issued Stop and its geodesic distance to the goal point (``info["distance_to_goal"]``:

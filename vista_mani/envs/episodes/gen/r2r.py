@@ -1,8 +1,10 @@
 """R2R route-instruction data sets (``vista-mani datasets generate --task r2r``).
 
 Splits (:data:`~vista_mani.envs.episodes.schema.R2R_SPLITS`): ``train``, ``val_seen``, ``val_unseen``
-and ``test`` come from :func:`vista_mani.envs.episodes.language.routes.generate_split` (routes, reference
-paths, 3 instructions each; see that module for the R2R constraints and the scene splits); ``mini`` is
+and ``test`` come from :func:`vista_mani.envs.episodes.language.routes.generate_splits` (routes, reference
+paths, 3 instructions each with their gold ``sub_instructions``; see that module for the R2R
+constraints and the scene splits); ``val_unseen_phrasing`` is made in the same pass as ``val_unseen``
+from the same routes and oracle checks (same episodes kept, same order, held-out wording); ``mini`` is
 the first :data:`MINI_EPISODES` episodes of ``val_unseen``, unchanged (same ids, ``split`` field
 ``"val_unseen"``). Every episode is validated
 (:func:`~vista_mani.envs.episodes.schema.validate_r2r_episode`) and then checked with the privileged oracle run on the geometry
@@ -46,7 +48,7 @@ from vista_mani.envs.scenes import splits
 from vista_mani.envs.scenes.gen.generate import generate_scene
 from vista_mani.envs.trajectory import ndtw
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 MINI_EPISODES = 8
 
 
@@ -98,47 +100,83 @@ def simulate_oracle(episode: dict, preset_name: str = CHECK_PRESET) -> OracleRun
 
 
 # ----------------------------------------------------------------------------- generation
-def scene_episodes(scene_id: str, split: str) -> tuple[list[dict], dict[str, int], list[float]]:
-    """One scene of a split: its episodes (route order), rejections, the oracle's nDTW per episode."""
-    eps, rej = routes.generate_split(split, scene_ids=[scene_id])
+def route_split(split: str) -> str:
+    """The split whose routes ``split`` uses: ``val_unseen`` for ``mini`` and the phrasing split."""
+    base = "val_unseen" if split == "mini" else split
+    return routes.PHRASING_SPLITS.get(base, base)
+
+
+def scene_episode_sets(
+    scene_id: str, names: tuple[str, ...]
+) -> tuple[dict[str, list[dict]], dict[str, int], list[float]]:
+    """One scene of splits on the same routes: the kept episodes of each split (route order), the
+    rejections, the oracle's nDTW per kept route. The oracle runs once per route (on ``names[0]``'s
+    episode): it sees only the geometry, which the splits share, so all keep the same routes."""
+    by_split, rej = routes.generate_splits(names, scene_ids=[scene_id])
     rej = dict(rej)
     rej.setdefault("follower_failed", 0)
-    kept, nd = [], []
-    for ep in eps:
-        validate_r2r_episode(ep)
+    kept: dict[str, list[dict]] = {n: [] for n in names}
+    nd = []
+    for i, ep in enumerate(by_split[names[0]]):
+        for n in names:
+            validate_r2r_episode(by_split[n][i])
         run = simulate_oracle(ep)
         if not run.success:
             rej["follower_failed"] += 1
             continue
-        kept.append(ep)
+        for n in names:
+            kept[n].append(by_split[n][i])
         nd.append(run.ndtw)
     return kept, rej, nd
+
+
+def scene_episodes(scene_id: str, split: str) -> tuple[list[dict], dict[str, int], list[float]]:
+    """One scene of a split: its episodes (route order), rejections, the oracle's nDTW per episode."""
+    kept, rej, nd = scene_episode_sets(scene_id, (split,))
+    return kept[split], rej, nd
+
+
+def generate_group(
+    names: list[str], workers: int = 1, progress: bool = True
+) -> dict[str, tuple[list[dict], dict[str, int], list[float]]]:
+    """Splits on the same routes (e.g. ``val_unseen``, ``val_unseen_phrasing``, ``mini``) from one
+    route sampling and one oracle check: per split its episodes in file order, rejections, nDTW.
+
+    The order is :func:`routes.generate_splits`' (route r of scene s sorts by (r, s)); scenes are
+    generated independently, so ``workers`` does not change the result."""
+    for n in names:
+        if n not in R2R_SPLITS:
+            raise ValueError(f"unknown R2R split {n!r} (known: {R2R_SPLITS})")
+    bases = {route_split(n) for n in names}
+    if len(bases) != 1:
+        raise ValueError(f"generate_group: splits {names!r} do not share their routes")
+    (base,) = bases
+    files = tuple(dict.fromkeys("val_unseen" if n == "mini" else n for n in names))
+    ids = splits.scene_ids(routes.ROUTES_PER_SCENE[base][0])
+    results = map_scenes(
+        scene_episode_sets, [(sid, files) for sid in ids], f"r2r {base} scenes", workers, progress
+    )
+    rej = merge_rejections(r for _, r, _ in results)
+    out = {}
+    for name in files:
+        keyed = []
+        for pos, (by_split, _, nd) in enumerate(results):
+            for ep, ep_ndtw in zip(by_split[name], nd, strict=True):
+                route_idx = int(ep["id"].rsplit("_", 1)[1])
+                keyed.append(((route_idx, pos), ep, ep_ndtw))
+        keyed.sort(key=lambda item: item[0])
+        out[name] = ([e for _, e, _ in keyed], dict(rej), [x for _, _, x in keyed])
+    if "mini" in names:
+        eps, _, nd = out["val_unseen"]
+        out["mini"] = (eps[:MINI_EPISODES], dict(rej), nd[:MINI_EPISODES])
+    return {n: out[n] for n in names}
 
 
 def generate_split(
     split: str, workers: int = 1, progress: bool = True
 ) -> tuple[list[dict], dict[str, int], list[float]]:
-    """Episodes of one R2R split in file order, rejections by reason, the oracle's nDTW per episode.
-
-    The order is :func:`routes.generate_split`'s (route r of scene s sorts by (r, s)); scenes are
-    generated independently, so ``workers`` does not change the result."""
-    if split == "mini":
-        eps, rej, nd = generate_split("val_unseen", workers, progress)
-        return eps[:MINI_EPISODES], rej, nd[:MINI_EPISODES]
-    if split not in routes.ROUTES_PER_SCENE:
-        raise ValueError(f"unknown R2R split {split!r} (known: {R2R_SPLITS})")
-    ids = splits.scene_ids(routes.ROUTES_PER_SCENE[split][0])
-    results = map_scenes(
-        scene_episodes, [(sid, split) for sid in ids], f"r2r {split} scenes", workers, progress
-    )
-    rej = merge_rejections(r for _, r, _ in results)
-    keyed = []
-    for pos, (eps, _, nd) in enumerate(results):
-        for ep, ep_ndtw in zip(eps, nd, strict=True):
-            route_idx = int(ep["id"].rsplit("_", 1)[1])
-            keyed.append(((route_idx, pos), ep, ep_ndtw))
-    keyed.sort(key=lambda item: item[0])
-    return [e for _, e, _ in keyed], rej, [x for _, _, x in keyed]
+    """Episodes of one R2R split in file order, rejections by reason, the oracle's nDTW per episode."""
+    return generate_group([split], workers, progress)[split]
 
 
 def generate_all(split_names: list[str], root: Path | None = None, workers: int = 1) -> dict:
@@ -155,20 +193,20 @@ def generate_all(split_names: list[str], root: Path | None = None, workers: int 
             "success_distance": R2R_SUCCESS_DISTANCE,
             "mini_episodes": MINI_EPISODES,
             "routes_per_scene": {k: v[1] for k, v in routes.ROUTES_PER_SCENE.items()},
+            "phrasing_splits": dict(routes.PHRASING_SPLITS),
         }
     )
-    cache: dict[str, tuple] = {}
     for split in split_names:
         if split not in R2R_SPLITS:
             raise ValueError(f"unknown R2R split {split!r} (known: {R2R_SPLITS})")
+    # splits on the same routes (val_unseen, val_unseen_phrasing, mini) are made in one pass
+    cache: dict[str, tuple] = {}
     for split in split_names:
         t0 = time.time()
-        if split == "mini" and "val_unseen" in cache:
-            eps, rej, nd = cache["val_unseen"]
-            eps, nd = eps[:MINI_EPISODES], nd[:MINI_EPISODES]
-        else:
-            eps, rej, nd = generate_split(split, workers=workers)
-            cache[split] = (eps, rej, nd)
+        if split not in cache:
+            group = [s for s in split_names if route_split(s) == route_split(split)]
+            cache.update(generate_group(group, workers=workers))
+        eps, rej, nd = cache[split]
         sha = write_split(task_dir / f"{split}.jsonl.gz", eps)
         manifest["splits"][split] = {
             "episodes": len(eps),

@@ -16,6 +16,9 @@ An instruction is a sequence of clauses, each true of the route's reference path
 Each kind of clause has at least three phrasings; the seeded ``rng`` picks phrasings, which landmarks to
 mention and how clauses are joined, so the ``k`` instructions of a route differ. Lengths are kept in R2R's
 range (:data:`MIN_WORDS` - :data:`MAX_WORDS` words) by dropping or adding optional clauses.
+
+``val_unseen_phrasing`` composes with :data:`HELDOUT_PHRASINGS` instead (:mod:`.heldout_phrasings`:
+the same keys, wording no train instruction uses; room, landmark and direction words stay).
 """
 
 from __future__ import annotations
@@ -26,6 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vista_mani.envs.episodes.language.heldout_phrasings import (
+    HELDOUT_PHRASINGS as HELDOUT_PHRASINGS,
+)
 from vista_mani.envs.scenes.spec import Instance, SceneSpec
 
 TURN_THRESHOLD = 40.0

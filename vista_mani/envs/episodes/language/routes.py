@@ -23,14 +23,24 @@ start/goal pairs excluded), ``val_unseen`` val scenes x 16 routes, ``test`` test
 A scene that cannot give its count gives what it can and the shortfall is reported; a one-room
 apartment has no route at all (val_001 and val_010 are one-room), so val_unseen has 13 x 16 = 208
 episodes and test 10 x 16 = 160; 5 train scenes are one-room, so train has 55 x 20 = 1100 and
-val_seen 55 x 4 = 220. Each route is one episode with 3 instructions (``instruction`` is the first).
-The file order interleaves scenes: episode (scene s, route r) sorts by (r, s).
+val_seen 55 x 4 = 220. Each route is one episode with 3 instructions (``instruction`` is the first)
+and their gold ``sub_instructions`` (one label list per instruction, see
+:func:`~vista_mani.envs.episodes.language.instructions.sub_instruction`). The file order interleaves
+scenes: episode (scene s, route r) sorts by (r, s).
+
+Phrasing splits (:data:`PHRASING_SPLITS`) sample no routes of their own: ``val_unseen_phrasing`` is
+val_unseen's routes in val_unseen's order (ids ``<scene>_r2r_val_unseen_phrasing_<idx>``) with
+instructions composed from
+:data:`~vista_mani.envs.episodes.language.heldout_phrasings.HELDOUT_PHRASINGS` under their own seed,
+so it measures generalisation to unseen wording alone. :func:`generate_splits` makes a route split
+and its phrasing splits from one sampling.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -65,6 +75,8 @@ ROUTES_PER_SCENE: dict[str, tuple[str, int]] = {
 }
 #: seed stream per split; val_seen draws new routes on train scenes from its own stream
 SPLIT_STREAMS: dict[str, int] = {"train": 0, "val_seen": 1, "val_unseen": 0, "test": 0}
+#: phrasing split -> the route split whose routes it re-words with the held-out phrasings
+PHRASING_SPLITS: dict[str, str] = {"val_unseen_phrasing": "val_unseen"}
 
 
 @dataclass(frozen=True)
@@ -382,13 +394,33 @@ def sample_routes(
 
 # ----------------------------------------------------------------------------- episodes
 def route_episode(route: Route, split: str, idx: int, scene: SceneSpec | None = None) -> dict:
-    """An R2R episode: the RoboTHOR-format fields of :mod:`.episodes` plus the route-instruction fields."""
-    from vista_mani.envs.episodes.language.instructions import instruction_rng, make_instructions
+    """An R2R episode: the RoboTHOR-format fields of :mod:`.episodes` plus the route-instruction fields.
+
+    A split in :data:`PHRASING_SPLITS` words the instructions with the held-out phrasings and seed;
+    ``sub_instructions`` are the gold labels without their ``clause`` text (for scoring parsers; the
+    evaluation gives a policy only ``instruction``)."""
+    from vista_mani.envs.episodes.language.heldout_phrasings import (
+        HELDOUT_PHRASINGS,
+        heldout_instruction_rng,
+    )
+    from vista_mani.envs.episodes.language.instructions import (
+        instruction_rng,
+        make_labeled_instructions,
+    )
 
     scene = scene or generate_scene(route.scene_id)
-    instructions = make_instructions(
-        route, scene, instruction_rng(route), k=INSTRUCTIONS_PER_EPISODE
+    if split in PHRASING_SPLITS:
+        rng, phrasings = heldout_instruction_rng(route), HELDOUT_PHRASINGS
+    else:
+        rng, phrasings = instruction_rng(route), None
+    labeled = make_labeled_instructions(
+        route, scene, rng, k=INSTRUCTIONS_PER_EPISODE, phrasings=phrasings
     )
+    instructions = [text for text, _, _ in labeled]
+    sub_instructions = [
+        [{k: v for k, v in label.items() if k != "clause"} for label in labels]
+        for _, _, labels in labeled
+    ]
     types = {r.id: r.type for r in scene.rooms}
     sx, sy = route.start
     gx, gy = route.goal
@@ -409,6 +441,7 @@ def route_episode(route: Route, split: str, idx: int, scene: SceneSpec | None = 
         "reference_path": [list(p) for p in route.path],
         "instructions": instructions,
         "instruction": instructions[0],
+        "sub_instructions": sub_instructions,
         "rooms": [types[r] for r in route.rooms],
         "room_ids": list(route.rooms),
         "doors": [d.door_index for d in route.doors],
@@ -430,20 +463,42 @@ def scene_routes(split: str, scene_id: str, seed: int = 0) -> tuple[list[Route],
     return routes, stats
 
 
-def generate_split(
-    split: str, seed: int = 0, scene_ids: list[str] | None = None
-) -> tuple[list[dict], dict[str, int]]:
-    """All episodes of an R2R split in file order (route r of scene s sorts by (r, s)) and rejections."""
-    if split not in ROUTES_PER_SCENE:
-        raise ValueError(f"unknown R2R split {split!r} (known: {tuple(ROUTES_PER_SCENE)})")
-    ids = scene_ids if scene_ids is not None else splits.scene_ids(ROUTES_PER_SCENE[split][0])
-    keyed, rej = [], {}
+def generate_splits(
+    names: Sequence[str], seed: int = 0, scene_ids: list[str] | None = None
+) -> tuple[dict[str, list[dict]], dict[str, int]]:
+    """Episodes of splits on the same routes (a route split and its phrasing splits), each in file
+    order, and the route sampling's rejections; the routes are sampled once for all of them."""
+    route_splits = {PHRASING_SPLITS.get(n, n) for n in names}
+    known = (*ROUTES_PER_SCENE, *PHRASING_SPLITS)
+    if len(route_splits) != 1 or not route_splits <= set(ROUTES_PER_SCENE):
+        raise ValueError(
+            f"generate_splits: splits {list(names)!r} are not one R2R split and its phrasing splits "
+            f"(known: {known})"
+        )
+    (route_split,) = route_splits
+    ids = scene_ids if scene_ids is not None else splits.scene_ids(ROUTES_PER_SCENE[route_split][0])
+    keyed: dict[str, list] = {n: [] for n in names}
+    rej: dict[str, int] = {}
     for s, sid in enumerate(ids):
-        routes, stats = scene_routes(split, sid, seed)
+        routes, stats = scene_routes(route_split, sid, seed)
         for k, v in stats.items():
             rej[k] = rej.get(k, 0) + v
         scene = generate_scene(sid)
         for r, route in enumerate(routes):
-            keyed.append(((r, s), route_episode(route, split, r, scene)))
-    keyed.sort(key=lambda t: t[0])
-    return [e for _, e in keyed], rej
+            for n in names:
+                keyed[n].append(((r, s), route_episode(route, n, r, scene)))
+    for items in keyed.values():
+        items.sort(key=lambda t: t[0])
+    return {n: [e for _, e in items] for n, items in keyed.items()}, rej
+
+
+def generate_split(
+    split: str, seed: int = 0, scene_ids: list[str] | None = None
+) -> tuple[list[dict], dict[str, int]]:
+    """All episodes of an R2R split in file order (route r of scene s sorts by (r, s)) and rejections."""
+    if split not in ROUTES_PER_SCENE and split not in PHRASING_SPLITS:
+        raise ValueError(
+            f"unknown R2R split {split!r} (known: {(*ROUTES_PER_SCENE, *PHRASING_SPLITS)})"
+        )
+    by_split, rej = generate_splits([split], seed, scene_ids)
+    return by_split[split], rej

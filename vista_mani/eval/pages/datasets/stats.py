@@ -11,12 +11,13 @@ import numpy as np
 
 from vista_mani.envs.episodes.io import EpisodeSet
 from vista_mani.envs.episodes.language.instructions import room_name
+from vista_mani.envs.episodes.schema import R2R_SPLITS
 from vista_mani.envs.scenes.splits import LANG_SPLITS
 
 TASK_SPLITS: dict[str, tuple[str, ...]] = {
     "objectnav": ("train", "val", "test", "mini"),
     "langobjectnav": LANG_SPLITS + tuple(f"train_{s}" for s in LANG_SPLITS) + ("mini",),
-    "r2r": ("train", "val_seen", "val_unseen", "test", "mini"),
+    "r2r": R2R_SPLITS,
 }
 _WORD = re.compile(r"[a-z0-9]+(?:'[a-z0-9]+)?")
 
