@@ -17,6 +17,7 @@ Offline pipelines (``vista_mani.offline``: model data -> training -> ``vista_man
 
     vista-mani data cooccurrence | data localizer | data semantic | data imagine
     vista-mani train localizer | train semantic | train imagination | train paf | train ais | train reasoner
+    vista-mani train route-parser
 
 Results pages (``vista_mani.eval.pages``; they run their own evaluations, resumable)::
 
@@ -295,6 +296,12 @@ TRAIN_COMMANDS: dict[str, LazyCommand] = {
         "add_arguments",
         "cli",
         "expert-labelled reasoning traces from train runs; LoRA fine-tune of the hf reasoner",
+    ),
+    "route-parser": LazyCommand(
+        "vista_mani.offline.route_parser_train",
+        "add_arguments",
+        "cli",
+        "train the learned route-instruction parser (R2R sub-instructions; shipped weights)",
     ),
 }
 
