@@ -44,7 +44,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -75,6 +75,7 @@ from vista_mani.agents.nav.planning import (
     choose_action,
     disc_mask,
 )
+from vista_mani.agents.nav.route_follow import FollowConfig, RouteFollower, build_route_follower
 from vista_mani.envs.actions import (
     HORIZON_LIMITS_DEG,
     LOOK_DOWN,
@@ -156,7 +157,9 @@ class CowPolicy(BasePolicy):
     ``min_target_pixels``, ``cell_size``, ``inflation``; the goal map's (:class:`GoalMapConfig`):
     ``goal_cell_size``, ``hit_logodds``, ``miss_logodds``, ``miss_range``, ``merge_radius``,
     ``confirm_frames``, ``consistent_frames``, ``max_verify_attempts``; ``min_stop_share``,
-    ``approach_candidates``.
+    ``approach_candidates``. R2R only (:mod:`vista_mani.agents.nav.route_follow`): ``route``
+    (follow the parsed instruction; false = search for the stop landmark alone), ``parser``
+    (``learned`` / ``rules``, :mod:`vista_mani.agents.nav.route_parser`).
     """
 
     def __init__(
@@ -183,6 +186,8 @@ class CowPolicy(BasePolicy):
         max_verify_attempts: int = 6,
         approach_candidates: bool = True,
         min_stop_share: float = 0.0,
+        route: bool = True,
+        parser: str = "learned",
     ) -> None:
         lo, hi = HORIZON_LIMITS_DEG
         if explore_horizon % 30 != 0 or not lo <= explore_horizon <= hi:
@@ -227,6 +232,10 @@ class CowPolicy(BasePolicy):
             raise PolicyOptionError(f"goal-map option: {e}") from e
         self.map_config = MapConfig(cell_size=float(cell_size))
         self.planner_config = PlannerConfig(inflation=float(inflation))
+        self.route, self.parser_name = bool(route), str(parser)
+        self.route_config = FollowConfig()
+        self._route_parser: Any = None
+        self.route_follower: RouteFollower | None = None
 
     @classmethod
     def privileged_for(cls, options: dict) -> bool:
@@ -251,7 +260,16 @@ class CowPolicy(BasePolicy):
         self.planner = PlannerConfig(
             **{**pc.__dict__, "step_size": self.step_size, "rotate_deg": self.rotate_deg}
         )
-        self.explorer = FrontierExplorer(self.planner, self.frontier_scorer)
+        self.route_follower = None
+        if task.task == "r2r" and self.route:
+            rcfg = replace(self.route_config, spin_steps=cfg.spin_steps)  # one look-around option
+            self.route_follower = build_route_follower(
+                task, self._parser(), self.localizer, rcfg, self.rotate_deg
+            )
+        scorer = self.frontier_scorer
+        if self.route_follower is not None:
+            scorer = self.route_follower.scorer(scorer)
+        self.explorer = FrontierExplorer(self.planner, scorer)
         if callable(getattr(self.frontier_scorer, "reset", None)):
             self.frontier_scorer.reset(self.goal, task)
         self.goal_map = GoalMap(self.goal_config)
@@ -271,6 +289,24 @@ class CowPolicy(BasePolicy):
         self._idle_turns = 0
         self.last_target_pixels = 0
         self.last_target_distance = math.inf
+
+    def _parser(self) -> Any:
+        """The route parser, built on the first R2R episode (ObjectNav never needs its weights)."""
+        if self._route_parser is None:
+            from vista_mani.agents.nav.route_parser import make_route_parser
+
+            try:
+                self._route_parser = make_route_parser(self.parser_name)
+            except Exception as e:  # missing weights, unknown name: say which option to change
+                raise PolicyOptionError(
+                    f"option parser={self.parser_name!r}: {e} (parser=rules needs no weights)"
+                ) from e
+        return self._route_parser
+
+    @property
+    def route_state(self) -> dict | None:
+        """The route follower's state (R2R: current sub-instruction, advances), for traces."""
+        return None if self.route_follower is None else self.route_follower.state()
 
     # --------------------------------------------------------------------- step
     def act(self, observation: dict) -> int:
@@ -295,9 +331,14 @@ class CowPolicy(BasePolicy):
         self._prev_xy = (pose.x, pose.y)
         if callable(getattr(self.frontier_scorer, "observe", None)):
             self.frontier_scorer.observe(obs, pose, self.map)
+        rf = self.route_follower
+        if rf is not None:
+            rf.observe(obs, pose, self.map, self.t)
 
         evidence = self._localize(obs, pose)
         if self._should_stop(evidence, pose):
+            return STOP
+        if rf is not None and rf.should_stop(self.goal_map, pose, self._active):
             return STOP
 
         target = self._choose_target(pose)
@@ -309,7 +350,14 @@ class CowPolicy(BasePolicy):
         if self.mode == "exploit":  # gave up on the detection: back to exploring
             self.mode = "explore"
             self.follower.clear()
-        if self.spun < cfg.spin_steps:
+        if rf is not None and not rf.oriented:  # R2R: look around, then the initial turn
+            self.mode = "spin"
+            if abs(horizon - cfg.explore_horizon) > 1e-3:
+                return LOOK_DOWN if cfg.explore_horizon > horizon else LOOK_UP
+            turn = rf.orient_action()
+            if turn is not None:
+                return turn
+        elif rf is None and self.spun < cfg.spin_steps:
             self.mode = "spin"
             if abs(horizon - cfg.explore_horizon) > 1e-3:
                 return LOOK_DOWN if cfg.explore_horizon > horizon else LOOK_UP
@@ -331,7 +379,8 @@ class CowPolicy(BasePolicy):
         return ev
 
     def _active(self, inst: GoalInstance) -> bool:
-        return self._suspended_until.get(inst.id, -1) <= self.t
+        rf = self.route_follower
+        return self._suspended_until.get(inst.id, -1) <= self.t and (rf is None or rf.admits(inst))
 
     def _should_stop(self, evidence: FrameEvidence, pose: Pose2D) -> bool:
         """A confirmed (not set aside) instance passes the close look in this frame."""
@@ -369,6 +418,11 @@ class CowPolicy(BasePolicy):
     def _explore(self, obs: dict, pose: Pose2D, horizon: float) -> int:
         if self._blocked_streak >= 3:  # the map does not explain why we cannot move: turn away
             return ROTATE_RIGHT
+        if self.route_follower is not None:  # R2R: through the doorway a leave / enter asks for
+            a = self.route_follower.waypoint_action(self.map, self.planner, pose)
+            if a is not None:
+                self.mode = "door"
+                return self._level_then(a, horizon)
         ctx = FrontierContext(
             agent_xy=(pose.x, pose.y),
             agent_yaw_deg=pose.yaw,

@@ -52,7 +52,7 @@ from vista_mani.agents.nav.mapping import Pose2D
 from vista_mani.agents.vista.ais import ImaginationScheduler, resolve_thresholds
 from vista_mani.agents.vista.alignment_memory import AlignmentMemory
 from vista_mani.agents.vista.captions.template import TemplateCaptioner
-from vista_mani.agents.vista.imagination.base import Imaginer, make_imaginer
+from vista_mani.agents.vista.components import build_imaginer, build_reasoner
 from vista_mani.agents.vista.immediate import furniture_points, searched_furniture
 from vista_mani.agents.vista.perception import (
     ImagineAndAlign,
@@ -66,56 +66,10 @@ from vista_mani.agents.vista.reasoning.base import (
     EXPLORE,
     STOP,
     Candidate,
-    Reasoner,
-    ReasonerError,
     ReasoningInput,
 )
+from vista_mani.agents.vista.route_goal import route_immediate
 from vista_mani.envs.actions import ACTIONS
-
-
-def make_reasoner(name: str, **options: Any) -> Reasoner:
-    if name == "rules":
-        from vista_mani.agents.vista.reasoning.rules import RulesReasoner
-
-        return RulesReasoner(**options)
-    if name == "hf":
-        from vista_mani.agents.vista.reasoning.hf import HFReasoner
-
-        return HFReasoner(**options)
-    if name == "openai":
-        from vista_mani.agents.vista.reasoning.openai_client import OpenAIReasoner
-
-        return OpenAIReasoner(**options)
-    raise ReasonerError(f"unknown reasoner {name!r}; known: rules, hf, openai")
-
-
-def _build_reasoner(
-    name: str, path: str | None, lora: str | None, url: str | None, model: str
-) -> Reasoner:
-    """The reasoner the policy options ask for; a missing or bad option is a PolicyOptionError."""
-    opts: dict[str, Any] = {}
-    if name == "hf":
-        if not path:
-            raise PolicyOptionError("reasoner=hf needs reasoner_path=DIR (a local causal LM)")
-        opts = {"path": path, **({"lora": lora} if lora else {})}
-    elif name == "openai":
-        if not url:
-            raise PolicyOptionError("reasoner=openai needs reasoner_url=http://HOST:PORT/v1")
-        opts = {"url": url, "model": model}
-    try:
-        return make_reasoner(name, **opts)
-    except ReasonerError as e:
-        raise PolicyOptionError(str(e)) from e
-
-
-def _build_imaginer(backend: str, path: str | None, steps: int) -> Imaginer:
-    """The imagination backend; ``path`` is the diffusion weights, or another backend's model."""
-    options: dict[str, Any] = {"path": path} if path else {}
-    if backend == "diffusion":
-        options = {"steps": int(steps)}
-        if path:
-            options["weights"] = path
-    return make_imaginer(backend, **options)
 
 
 def direction_peak(amap: np.ndarray, bearing_deg: float, hfov_deg: float = 90.0) -> float:
@@ -203,7 +157,7 @@ class VistaPolicy(CowPolicy):
         self.seed = int(seed)
         self.timer = StageTimer()
         self.localizer = VistaPerception(self._perceive)
-        self.reasoner = _build_reasoner(
+        self.reasoner = build_reasoner(
             reasoner, reasoner_path, reasoner_lora, reasoner_url, reasoner_model
         )
         self.captioner = TemplateCaptioner(localizer=self.localizer.text)
@@ -215,7 +169,7 @@ class VistaPolicy(CowPolicy):
             paf, paf_threshold = load_weights(paf_weights or DEFAULT_WEIGHTS)
             imaginer = None
             if self.use_imagination:
-                imaginer = _build_imaginer(imagination_backend, imagination_path, imagine_steps)
+                imaginer = build_imaginer(imagination_backend, imagination_path, imagine_steps)
             self.alignment = ImagineAndAlign(
                 paf, paf_threshold, self.timer, imaginer, self.captioner, self.seed
             )
@@ -342,7 +296,17 @@ class VistaPolicy(CowPolicy):
         refresh = self.alignment.imagines and self.ais.refresh_due(
             self.t, self.inpaint_every, self.alignment.inpainted is not None
         )
-        if self.alignment.imagines and mode == "dynamic" and (refresh or not self._immediate[1]):
+        rf = self.route_follower
+        if rf is not None and self.alignment.imagines and mode == "dynamic":
+            # a route: the current sub-instruction's place (the room to enter, the landmark to
+            # pass); a new sub-goal redraws the imagination at once
+            imm = route_immediate(
+                rf.steps, rf.progress.index, self.captioner.priors["room_of_furniture"]
+            )
+            if imm != self._immediate:
+                refresh = refresh or bool(imm[1])
+                self._immediate = imm
+        elif self.alignment.imagines and mode == "dynamic" and (refresh or not self._immediate[1]):
             # the immediate goal itself ("a kitchen with a counter"), not the final goal: the two
             # modes imagine different things
             self._immediate = self.captioner.immediate(
@@ -526,11 +490,14 @@ class VistaPolicy(CowPolicy):
         """The *explore* decision: the explorer's frontier scorer."""
         cands = []
         keys = "ABCD"
-        immediate = (
-            furniture_points(self.commonsense_cue, self._immediate[0])
-            if self.ais.mode == "dynamic"
-            else np.zeros((0, 2))
-        )
+        rf = self.route_follower
+        immediate = np.zeros((0, 2))
+        if self.ais.mode == "dynamic" and self._immediate[0]:
+            immediate = (
+                rf.cue_points(self._immediate[0])
+                if rf is not None
+                else furniture_points(self.commonsense_cue, self._immediate[0])
+            )
         for k, f in zip(keys, frontiers[:4], strict=False):
             att = (
                 direction_peak(self._attention, f.bearing_deg)
@@ -549,6 +516,9 @@ class VistaPolicy(CowPolicy):
             prev = 0.0
             if self._chosen_xy is not None:
                 prev = float(np.min(np.hypot(*(f.cells_xy - np.asarray(self._chosen_xy)).T)) < 0.5)
+            # a route: how well the frontier fits the current sub-instruction (1 = along the route
+            # heading, 0 = a right angle off it or back in the room the route left)
+            route = rf.route_fit(f.centroid_xy, ctx.agent_xy) if rf is not None else 0.0
             side = "ahead" if abs(f.bearing_deg) < 30 else "left" if f.bearing_deg > 0 else "right"
             desc = (
                 f"frontier {f.distance:.1f} m away, {side} ({f.bearing_deg:+.0f} deg), "
@@ -556,6 +526,7 @@ class VistaPolicy(CowPolicy):
                 f"commonsense {cs:+.1f}"
                 + (f", near the {self._immediate[0]}" if near_imm else "")
                 + (", current route" if prev else "")
+                + (f", fits the route {route:.2f}" if rf is not None else "")
             )
             cands.append(
                 Candidate(
@@ -569,6 +540,7 @@ class VistaPolicy(CowPolicy):
                         ("immediate", near_imm),
                         ("distance_m", f.distance),
                         ("previous", prev),
+                        ("route", route),
                     ),
                 )
             )

@@ -1,0 +1,59 @@
+"""Building VISTA's pluggable parts from policy options: the reasoner and the imagination backend.
+
+Why apart from the agent: the options are checked here (a missing path is a PolicyOptionError that
+names the option) and the agent module stays about the per-step loop.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from vista_mani.agents.api import PolicyOptionError
+from vista_mani.agents.vista.imagination.base import Imaginer, make_imaginer
+from vista_mani.agents.vista.reasoning.base import Reasoner, ReasonerError
+
+
+def make_reasoner(name: str, **options: Any) -> Reasoner:
+    """A reasoner backend by name (``rules``, ``hf``, ``openai``); imported on first use."""
+    if name == "rules":
+        from vista_mani.agents.vista.reasoning.rules import RulesReasoner
+
+        return RulesReasoner(**options)
+    if name == "hf":
+        from vista_mani.agents.vista.reasoning.hf import HFReasoner
+
+        return HFReasoner(**options)
+    if name == "openai":
+        from vista_mani.agents.vista.reasoning.openai_client import OpenAIReasoner
+
+        return OpenAIReasoner(**options)
+    raise ReasonerError(f"unknown reasoner {name!r}; known: rules, hf, openai")
+
+
+def build_reasoner(
+    name: str, path: str | None, lora: str | None, url: str | None, model: str
+) -> Reasoner:
+    """The reasoner the policy options ask for; a missing or bad option is a PolicyOptionError."""
+    opts: dict[str, Any] = {}
+    if name == "hf":
+        if not path:
+            raise PolicyOptionError("reasoner=hf needs reasoner_path=DIR (a local causal LM)")
+        opts = {"path": path, **({"lora": lora} if lora else {})}
+    elif name == "openai":
+        if not url:
+            raise PolicyOptionError("reasoner=openai needs reasoner_url=http://HOST:PORT/v1")
+        opts = {"url": url, "model": model}
+    try:
+        return make_reasoner(name, **opts)
+    except ReasonerError as e:
+        raise PolicyOptionError(str(e)) from e
+
+
+def build_imaginer(backend: str, path: str | None, steps: int) -> Imaginer:
+    """The imagination backend; ``path`` is the diffusion weights, or another backend's model."""
+    options: dict[str, Any] = {"path": path} if path else {}
+    if backend == "diffusion":
+        options = {"steps": int(steps)}
+        if path:
+            options["weights"] = path
+    return make_imaginer(backend, **options)
