@@ -105,7 +105,8 @@ class VistaPolicy(CowPolicy):
     default 8; the models page measures 20); ``tau_u``, ``tau_s`` (AIS thresholds, calibrated on
     train episodes), ``inpaint_every``, ``paf_weights``, ``threshold`` (the localizer's evidence
     threshold, default: its calibrated one), ``commonsense`` (ESC-style evidence as a reasoner
-    cue and the immediate goal's landmarks), ``seed``.
+    cue and the immediate goal's landmarks), ``seed``; R2R: ``route`` and ``parser`` as in ``cow``
+    (:mod:`vista_mani.agents.nav.route_follow`).
     """
 
     def __init__(
@@ -132,6 +133,8 @@ class VistaPolicy(CowPolicy):
         spin_steps: int = 12,
         stop_distance: float = 0.95,
         approach_distance: float = 0.8,
+        route: bool = True,
+        parser: str = "learned",
     ) -> None:
         super().__init__(
             localizer="learned",
@@ -140,6 +143,8 @@ class VistaPolicy(CowPolicy):
             spin_steps=spin_steps,
             stop_distance=stop_distance,
             approach_distance=approach_distance,
+            route=route,
+            parser=parser,
         )
         if inpaint_every < 1:
             raise PolicyOptionError(f"option inpaint_every={inpaint_every}: must be >= 1")
@@ -260,6 +265,7 @@ class VistaPolicy(CowPolicy):
                 "s": round(self.ais.similarity, 4),
                 "caption": self.caption,
                 "immediate": self._immediate[0],
+                "route": self.route_state,
                 "attention": self._attention_text,
                 "agent_mode": self.mode,
                 "decisions": [

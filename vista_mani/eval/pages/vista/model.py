@@ -21,6 +21,7 @@ from vista_mani.eval.pages.vista.plan import (
     ABLATIONS,
     BASELINES,
     COW_LEARNED,
+    PHRASING_SPLIT,
     R2R_BASELINES,
     R2R_SPLIT,
     SHOWCASE,
@@ -191,6 +192,10 @@ class R2RSection:
     ablation_routes: int
     ablations: list[Row] | None  # VISTA on the first routes, then each ablation; None: not planned
     chart: ChartPanel | None
+    ablation_diffs: list[AblationRow] = field(default_factory=list)  # SR vs VISTA, paths changed
+    phrasing: list[Row] = field(default_factory=list)  # VISTA, CoW on ``val_unseen_phrasing``
+    phrasing_diff: PairedDiff | None = None  # VISTA: phrasing - val_unseen on the same routes
+    parser: list[tuple[str, str, dict]] = field(default_factory=list)  # (parser, split, scores)
 
 
 @dataclass(frozen=True)
@@ -331,18 +336,66 @@ def r2r_section(runs: Path, plan: Plan, vista: list[dict]) -> R2RSection:
         recs = paired(read_records(runs, b, R2R_SPLIT), ids)
         if recs is not None:
             rows.append(make_row(b.label, recs, R2R_METRICS))
+    phrasing, phrasing_diff = [], None
+    vista_phr = read_records(runs, VISTA, PHRASING_SPLIT)
+    if vista_phr:
+        phrasing.append(make_row(VISTA.label, vista_phr, R2R_METRICS))
+        # the phrasing split has val_unseen's routes: pair each with its val_unseen episode
+        base = paired(vista, _route_ids(vista_phr))
+        if base is not None:
+            phrasing_diff = paired_diff(vista_phr, base, "success")
+        cow = read_records(runs, COW_LEARNED, PHRASING_SPLIT)
+        if cow and len(cow) >= len(vista_phr):
+            phrasing.append(make_row(COW_LEARNED.label, cow[: len(vista_phr)], R2R_METRICS))
     ablation_ids = ids[: plan.r2r_ablation]
     if not plan.r2r_ablation:
-        return R2RSection(rows, len(ablation_ids), None, None)
-    vista_first = make_row(VISTA.label, paired(vista, ablation_ids) or [], R2R_METRICS)
-    ablations, chart = [vista_first], [("VISTA", vista_first)]
+        return R2RSection(
+            rows, len(ablation_ids), None, None, [], phrasing, phrasing_diff, parser_scores()
+        )
+    vista_recs = paired(vista, ablation_ids) or []
+    vista_first = make_row(VISTA.label, vista_recs, R2R_METRICS)
+    ablations, chart, diffs = [vista_first], [("VISTA", vista_first)], []
     for a in ABLATIONS:
         recs = paired(read_records(runs, a, R2R_SPLIT), ablation_ids)
         if recs is not None:
             row = make_row(a.label, recs, R2R_METRICS)
             ablations.append(row)
             chart.append((short_label(a), row))
-    return R2RSection(rows, len(ablation_ids), ablations, ChartPanel("R2R val_unseen", chart))
+            diffs.append(
+                AblationRow(
+                    a.label, row, paired_diff(recs, vista_recs, "success"), differ(recs, vista_recs)
+                )
+            )
+    return R2RSection(
+        rows,
+        len(ablation_ids),
+        ablations,
+        ChartPanel("R2R val_unseen", chart),
+        diffs,
+        phrasing,
+        phrasing_diff,
+        parser_scores(),
+    )
+
+
+def parser_scores() -> list[tuple[str, str, dict]]:
+    """The route parsers' accuracy on the val splits, from the learned parser's model card
+    (``vista-mani train route-parser`` measures both parsers against the gold labels)."""
+    p = model_file("route_parser.json")
+    if not p.is_file():
+        return []
+    m = json.loads(p.read_text()).get("measurements", {})
+    return [
+        (name, split, m[split][name])
+        for split in (R2R_SPLIT, PHRASING_SPLIT)
+        for name in ("learned", "rules")
+        if name in m.get(split, {})
+    ]
+
+
+def _route_ids(records: list[dict]) -> list[str]:
+    """The val_unseen ids of ``val_unseen_phrasing`` records (same scene and route index)."""
+    return [r["episode_id"].replace(f"_{PHRASING_SPLIT}_", f"_{R2R_SPLIT}_") for r in records]
 
 
 def speed_stats(run_dir: Path, records: list[dict]) -> SpeedStats | None:

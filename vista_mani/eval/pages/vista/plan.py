@@ -11,6 +11,8 @@ from vista_mani.paths import model_file
 
 ON_ENV, LANG_ENV, R2R_ENV = "VistaObjectNav-v1", "VistaLangObjectNav-v1", "VistaR2R-v1"
 R2R_SPLIT = "val_unseen"
+PHRASING_SPLIT = "val_unseen_phrasing"
+"""val_unseen's routes with instructions in phrasings no train instruction uses (issue 15)."""
 
 #: SPEC §5: R2R val unseen (TL, NE, SR, SPL) as published in the seed paper.
 PUBLISHED_R2R: dict[str, tuple[float, float, float, float]] = {

@@ -24,7 +24,13 @@ from vista_mani.eval.pages.vista.model import (
     SpeedStats,
     VistaResults,
 )
-from vista_mani.eval.pages.vista.plan import BASELINES, PUBLISHED_R2R, R2R_SPLIT, VISTA
+from vista_mani.eval.pages.vista.plan import (
+    BASELINES,
+    PHRASING_SPLIT,
+    PUBLISHED_R2R,
+    R2R_SPLIT,
+    VISTA,
+)
 
 #: (metric, scale, digits) of the table columns
 PERCENT, METRES = (100.0, 1), (1.0, 2)
@@ -193,11 +199,60 @@ def r2r_lines(section: R2RSection | None) -> list[str]:
         lines += markdown_table(
             R2R_HEADER, (metric_cells(r, R2R_COLUMNS) for r in section.ablations)
         )
+    if section.ablation_diffs:
+        lines += ["", *table_header(["ablation", "n", "SR vs VISTA (paired)", "routes changed"])]
+        for a in section.ablation_diffs:
+            lines.append(
+                table_row([a.label, str(a.row.n), signed_diff(a.vs_vista), f"{a.differing}"])
+            )
+    if section.phrasing:
+        lines += [
+            "",
+            f"Split `{PHRASING_SPLIT}`: the same routes, instructions in phrasings that no train "
+            "instruction uses (`vista_mani/envs/episodes/language/heldout_phrasings.py`):",
+            "",
+        ]
+        lines += markdown_table(
+            R2R_HEADER, (metric_cells(r, R2R_COLUMNS) for r in section.phrasing)
+        )
+        if section.phrasing_diff is not None:
+            what = f"VISTA, `{PHRASING_SPLIT}` - `{R2R_SPLIT}` on the same routes, SR"
+            lines += ["", "- " + verdict(section.phrasing_diff, what)]
+    if section.parser:
+        lines += [
+            "",
+            "Instruction parsers against the data sets' gold sub-instructions (all 3 "
+            "instructions of every route; the learned parser is trained on train instructions "
+            "only, the rules parser is the project's own grammar, a baseline):",
+            "",
+            *table_header(
+                ["parser", "split", "instructions", "exact sequence %", "clause F1", "kind F1"]
+            ),
+        ]
+        for name, split, m in section.parser:
+            lines.append(
+                table_row(
+                    [
+                        name + (" (baseline)" if name == "rules" else ""),
+                        split,
+                        str(m["instructions"]),
+                        f"{100 * m['exact_sequence']:.1f}",
+                        f"{m['clause']['f1']:.3f}",
+                        f"{m['clause_kind_only']['f1']:.3f}",
+                    ]
+                )
+            )
     lines += [
         "",
-        "R2R goal grounding: both CoW and VISTA search for the landmark of the instruction's "
-        "stopping clause (`vista_mani/agents/nav/goal_grounding.py`); the reasoner also sees the whole "
-        "instruction. Success = Stop within 3 m of the goal (SPEC §4).",
+        "Route following (`vista_mani/agents/nav/route_follow.py`, shared by CoW and VISTA): the "
+        "instruction is parsed into sub-instructions (`agents/nav/route_parser.py`, the learned "
+        "parser); a progress monitor (`agents/nav/route_progress.py`) advances them from the "
+        "agent's own motion and map (turns executed, doorways crossed, landmarks passed); "
+        "frontiers are ranked by their fit to the current sub-instruction's heading, doorways "
+        "are waypoints while a leave / enter is current, and the stop landmark counts only in "
+        "the route's last room. VISTA adds its own parts on top: dynamic mode imagines the "
+        "current sub-instruction's place, and its reasoner weighs a route-fit cue beside its "
+        "alignment cues and decides Stop. Success = Stop within 3 m of the goal (SPEC §4).",
         "",
     ]
     return lines
