@@ -28,6 +28,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vista_mani.agents.localizers.base import Localizer, LocalizerError
+from vista_mani.agents.weights_file import loading, read_weights_blob
 from vista_mani.paths import model_file
 
 WEIGHTS_FORMAT = "vista-mani-learned-localizer"
@@ -214,18 +215,16 @@ class LoadedWeights:
 
 def load_weights(path: str | os.PathLike, device: str = "cpu") -> LoadedWeights:
     """Load a weights file written by :func:`save_weights`; LocalizerError names a missing or bad file."""
-    path = Path(path)
-    if not path.is_file():
-        raise LocalizerError(
-            f"localizer 'learned': weights file {str(path)!r} does not exist (train one with "
-            "`vista-mani train localizer` or pass weights=PATH)"
-        )
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-        if not isinstance(blob, dict) or blob.get("format") != WEIGHTS_FORMAT:
-            raise ValueError("not a learned-localizer weights file")
-        if int(blob.get("version", -1)) != WEIGHTS_VERSION:
-            raise ValueError(f"unsupported version {blob.get('version')!r}")
+    blob = read_weights_blob(
+        path,
+        fmt=WEIGHTS_FORMAT,
+        version=WEIGHTS_VERSION,
+        what="localizer 'learned'",
+        kind="learned-localizer",
+        train_command="vista-mani train localizer",
+        error=LocalizerError,
+    )
+    with loading(path, "localizer 'learned'", LocalizerError):
         model = TextSegNet(ModelConfig.from_dict(blob["config"]))
         state = {
             k: (v.float() if v.is_floating_point() else v) for k, v in blob["state_dict"].items()
@@ -235,12 +234,6 @@ def load_weights(path: str | os.PathLike, device: str = "cpu") -> LoadedWeights:
         emb = tc["embeddings"].float().numpy()
         cache = {t: emb[i] for i, t in enumerate(tc["texts"])}
         threshold = float(blob["threshold"])
-    except LocalizerError:
-        raise
-    except Exception as e:  # corrupt pickle, wrong keys, shape mismatch ...
-        raise LocalizerError(
-            f"localizer 'learned': cannot load weights file {str(path)!r}: {type(e).__name__}: {e}"
-        ) from e
     model.to(device).eval()
     return LoadedWeights(model, threshold, cache, dict(blob.get("meta") or {}))
 

@@ -41,6 +41,7 @@ from vista_mani.agents.localizers.describe import (
     parse_description,
 )
 from vista_mani.agents.localizers.learned import _MEAN, _STD, _cbr, resize_rgb
+from vista_mani.agents.weights_file import loading, read_weights_blob
 from vista_mani.paths import model_file
 
 WEIGHTS_FORMAT = "vista-mani-semantic-localizer"
@@ -167,18 +168,16 @@ class LoadedWeights:
 
 def load_weights(path: str | os.PathLike, device: str = "cpu") -> LoadedWeights:
     """Load a file written by :func:`save_weights`; LocalizerError names a missing or bad file."""
-    path = Path(path)
-    if not path.is_file():
-        raise LocalizerError(
-            f"localizer 'learned': weights file {str(path)!r} does not exist (train one with "
-            "`vista-mani train semantic` or pass weights=PATH)"
-        )
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-        if not isinstance(blob, dict) or blob.get("format") != WEIGHTS_FORMAT:
-            raise ValueError("not a semantic-localizer weights file")
-        if int(blob.get("version", -1)) != WEIGHTS_VERSION:
-            raise ValueError(f"unsupported version {blob.get('version')!r}")
+    blob = read_weights_blob(
+        path,
+        fmt=WEIGHTS_FORMAT,
+        version=WEIGHTS_VERSION,
+        what="localizer 'learned'",
+        kind="semantic-localizer",
+        train_command="vista-mani train semantic",
+        error=LocalizerError,
+    )
+    with loading(path, "localizer 'learned'", LocalizerError):
         model = SemSegNet(ModelConfig.from_dict(blob["config"]))
         model.load_state_dict(
             {k: (v.float() if v.is_floating_point() else v) for k, v in blob["state_dict"].items()}
@@ -190,12 +189,6 @@ def load_weights(path: str | os.PathLike, device: str = "cpu") -> LoadedWeights:
                 f"{model.config.num_classes}"
             )
         thresholds = {k: float(v) for k, v in blob["thresholds"].items()}
-    except LocalizerError:
-        raise
-    except Exception as e:  # corrupt pickle, wrong keys, shape mismatch ...
-        raise LocalizerError(
-            f"localizer 'learned': cannot load weights file {str(path)!r}: {type(e).__name__}: {e}"
-        ) from e
     model.to(device).eval()
     return LoadedWeights(model, thresholds, vocab, dict(blob.get("meta") or {}))
 

@@ -34,6 +34,7 @@ import torch
 from torch import nn
 
 from vista_mani.agents.nav.sub_instructions import DIRECTIONS, KINDS, SubInstruction
+from vista_mani.agents.weights_file import loading, read_weights_blob
 from vista_mani.paths import model_file
 
 WEIGHTS_FORMAT = "vista-mani-route-parser"
@@ -164,29 +165,22 @@ def save_weights(path, model: RouteTagger, vocab: list[str], meta: dict | None =
 
 def load_weights(path) -> tuple[RouteTagger, list[str], dict]:
     """(model in eval mode, vocabulary, meta); RouteParserError names a missing or bad file."""
-    path = Path(path)
-    if not path.is_file():
-        raise RouteParserError(
-            f"route parser 'learned': weights file {str(path)!r} does not exist (train one with "
-            "`vista-mani train route-parser` or pass weights=PATH)"
-        )
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-        if not isinstance(blob, dict) or blob.get("format") != WEIGHTS_FORMAT:
-            raise ValueError("not a route-parser weights file")
-        if int(blob.get("version", -1)) != WEIGHTS_VERSION:
-            raise ValueError(f"unsupported version {blob.get('version')!r}")
+    blob = read_weights_blob(
+        path,
+        fmt=WEIGHTS_FORMAT,
+        version=WEIGHTS_VERSION,
+        what="route parser 'learned'",
+        kind="route-parser",
+        train_command="vista-mani train route-parser",
+        error=RouteParserError,
+    )
+    with loading(path, "route parser 'learned'", RouteParserError):
         vocab = [str(w) for w in blob["vocab"]]
         config = TaggerConfig.from_dict(blob["config"])
         if config.vocab_size != len(vocab) + 2:
             raise ValueError(f"vocab has {len(vocab)} words, the embedding {config.vocab_size}")
         model = RouteTagger(config)
         model.load_state_dict(blob["state_dict"])
-    except Exception as e:  # corrupt pickle, wrong keys, shape mismatch ...
-        raise RouteParserError(
-            f"route parser 'learned': cannot load weights file {str(path)!r}: "
-            f"{type(e).__name__}: {e}"
-        ) from e
     return model.eval(), vocab, dict(blob.get("meta") or {})
 
 
