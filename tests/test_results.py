@@ -223,6 +223,19 @@ def test_report_compares_runs(tmp_path):
         build_report([a, tmp_path / "missing"])
 
 
+def test_report_shows_ndtw_and_sdtw_for_route_runs(tmp_path):
+    a, b = tmp_path / "r2r", tmp_path / "objectnav"
+    R.write_summary(a, [rec(i, cat="route") for i in range(4)], prov(split="val_unseen"))
+    s = json.loads((a / "summary.json").read_text())  # the runner adds the task's metrics
+    for k in ("ndtw", "sdtw"):
+        s["metrics"][k] = {"mean": 0.6, "ci95": [0.5, 0.7], "n": 4}
+    (a / "summary.json").write_text(json.dumps(s))
+    R.write_summary(b, [rec(i) for i in range(4)], prov())
+    text = build_report([a, b])
+    assert "| nDTW | sDTW |" in text and "0.600" in text
+    assert "nDTW" not in build_report([b])  # ObjectNav alone: no route columns
+
+
 # --------------------------------------------------------------------------- video
 
 

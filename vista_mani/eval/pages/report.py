@@ -19,6 +19,8 @@ from vista_mani.eval import stats
 from vista_mani.eval.pages.tables import format_number
 
 MAIN_METRICS: tuple[str, ...] = ("success", "spl", "soft_spl", "distance_to_goal")
+ROUTE_METRICS: tuple[str, ...] = ("ndtw", "sdtw")
+ROUTE_LABELS: dict[str, str] = {"ndtw": "nDTW", "sdtw": "sDTW"}
 
 
 def _agent_label(prov: Mapping[str, Any]) -> str:
@@ -52,6 +54,10 @@ def build_report(run_dirs: Sequence[str | os.PathLike], title: str = "vista-mani
             "",
         ]
     lines += ["## Overview (mean [95 % bootstrap CI])", ""]
+    # route runs (R2R) also report how closely the path followed the reference path
+    metrics = list(MAIN_METRICS) + [
+        m for m in ROUTE_METRICS if any(m in s.get("metrics", {}) for s in summaries)
+    ]
     rows = []
     for label, s in zip(labels, summaries, strict=True):
         prov = s.get("provenance", {})
@@ -62,14 +68,21 @@ def build_report(run_dirs: Sequence[str | os.PathLike], title: str = "vista-mani
             "split": prov.get("split"),
             "N": s.get("episodes"),
         }
-        for m in MAIN_METRICS:
-            row[R.METRIC_LABELS[m]] = s["metrics"].get(m)
+        for m in metrics:
+            row[ROUTE_LABELS.get(m) or R.METRIC_LABELS[m]] = s["metrics"].get(m)
         rows.append(row)
-    cols = ["run", "agent", "preset", "split", "N", *(R.METRIC_LABELS[m] for m in MAIN_METRICS)]
+    cols = ["run", "agent", "preset", "split", "N"]
+    cols += [ROUTE_LABELS.get(m) or R.METRIC_LABELS[m] for m in metrics]
     lines.append(stats.format_table(rows, cols))
     lines += [
         "SR = success rate, SPL = success weighted by path length, SoftSPL = progress weighted by "
-        "path length, DTG = final geodesic distance to the goal (m).",
+        "path length, DTG = final geodesic distance to the goal (m)"
+        + (
+            "; nDTW = normalised dynamic time warping to the reference path, sDTW = SR x nDTW "
+            "(route runs; empty for runs without a reference path)."
+            if len(metrics) > len(MAIN_METRICS)
+            else "."
+        ),
         "",
     ]
 
