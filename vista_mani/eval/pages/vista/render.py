@@ -118,7 +118,12 @@ VAL_INFORMED = [
     "immediate-goal dynamic mode, the reasoner over explore / approach / verify / stop) answers "
     "the issue's val observations (ablations changing 0-8 of 36 val trajectories, the filter "
     "ignoring the goal); its weights and thresholds were set on the 48 held-out train episodes "
-    "printed by `python -m vista_mani.offline.heldout` (apartments train_000, 010, ..., 050).",
+    "printed by `python -m vista_mani.offline.heldout` (apartments train_000, 010, ..., 050);",
+    "- issue 15 (routes): no val run informed it. The issue's own val_unseen numbers (search for "
+    "the stopping landmark alone) motivated route following; its constants were chosen on the "
+    "first 24 TRAIN routes, the parser on train instructions (a held-out-phrasing proxy built "
+    "from train's own phrasings), and VISTA's `route_weight` (0.5) was derived from the route "
+    "follower's train-chosen trade-off, not tuned.",
     "",
 ]
 
