@@ -363,7 +363,7 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         help="episode split (objectnav: train, val, test, mini; VistaLangObjectNav-v1: uncommon, "
         "appearance, spatial, appearance_distractors, spatial_distractors, hidden, hidden_control, "
         "train_<split>, mini; VistaR2R-v1: train, val_seen, "
-        "val_unseen, test, mini)",
+        "val_unseen, val_unseen_phrasing, test, mini)",
     )
     e.add_argument(
         "--agent",

@@ -25,6 +25,9 @@ In the order the files flow (``data/models`` is ``vista_mani/data/models``)::
     vista-mani train reasoner     reasoner_traces.py     -> reasoner_hf.json,
                                   + reasoner_lora.py        reasoner_hf/{base,lora} (labels the
                                                             ais runs' decisions, fine-tunes hf)
+    vista-mani train route-parser route_parser_train.py  -> route_parser.{pt,json} (R2R instruction
+                                  + route_parser_data.py    tagger; data from the train routes'
+                                                            gold sub-instructions)
 
     3. measurements and pages
     vista-mani results localizer    localizer_measure.py -> data/models/localizer_measurements.json,

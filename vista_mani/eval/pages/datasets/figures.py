@@ -15,6 +15,7 @@ SPLIT_COLORS = {
     "val": "#ff7f0e",
     "val_seen": "#ff7f0e",
     "val_unseen": "#2ca02c",
+    "val_unseen_phrasing": "#9467bd",
     "test": "#d62728",
     "mini": "#7f7f7f",
 }
