@@ -32,6 +32,7 @@ import numpy as np
 from vista_mani.envs.episodes.language.heldout_phrasings import (
     HELDOUT_PHRASINGS as HELDOUT_PHRASINGS,
 )
+from vista_mani.envs.episodes.schema import R2R_LABEL_KINDS
 from vista_mani.envs.scenes.spec import Instance, SceneSpec
 
 TURN_THRESHOLD = 40.0
@@ -336,7 +337,7 @@ class Clause:
 
 
 #: sub-instruction kinds of the gold labels (``sub_instructions`` in the R2R episode files)
-SUB_KINDS = ("turn", "leave", "enter", "pass", "stop")
+SUB_KINDS = R2R_LABEL_KINDS
 
 
 def sub_instruction(
@@ -528,12 +529,6 @@ def compose_labeled(
         [c.instance_id for c in used if c.instance_id],
         [dict(c.label, clause=c.text) for c in used],
     )
-
-
-def compose(route, scene: SceneSpec, rng: np.random.Generator) -> tuple[str, list[str]]:
-    """One instruction and the ids of the instances it names."""
-    text, refs, _ = compose_labeled(route, scene, rng)
-    return text, refs
 
 
 def make_labeled_instructions(
