@@ -376,3 +376,37 @@ def test_a_landmark_seen_in_the_camera_is_located_and_passed_on_its_side(box_wor
             assert lm is not None and math.hypot(lm[0] - 1.5, lm[1] - 0.8) < 0.3
     assert rf.progress.at_stop
     assert rf.progress.advances[0]["reason"] == "passed on the left (named left)"
+
+
+def test_a_watched_place_is_detected_and_found_by_room_or_head_noun(box_world):
+    """VISTA's immediate goal on a route: a watched room is detected through its furniture and a
+    landmark by its head noun, so :meth:`RouteFollower.place_points` finds where it was seen (before
+    the fix the lookup used the room name as a cue key and never found anything)."""
+    w = box_world.BoxWorld(
+        room=(-1.0, -2.0, 4.0, 2.0), boxes=((1.4, -0.1, 0.0, 1.6, 0.1, 0.6),), target=0
+    )
+    seen: list[str] = []
+
+    def detector(obs, text):
+        seen.append(text)
+        return obs["target_mask"].astype(np.float32)
+
+    steps = [S("pass", landmark="red box", side="left"), STOP_STEP]
+    pose = Pose2D(0.0, 0.0, 0.0)
+    obs = w.observation(pose.x, pose.y, pose.yaw)
+    for place, texts in (("red box", ["red box"]), ("bedroom", ["bed", "dresser"])):
+        rf = RouteFollower(steps, FollowConfig(spin_steps=0, landmark_pixels=8), detector=detector)
+        rf.observe(obs, pose, blank_map(), 0)
+        assert rf.place_points(place).shape == (0, 2)  # not watched: never looked for
+        seen.clear()
+        rf.watch([place])
+        rf.observe(obs, pose, blank_map(), 1)
+        assert [t for t in texts if t in seen] == texts
+        pts = rf.place_points(place)
+        assert len(pts) > 0 and abs(float(np.median(pts[:, 0])) - 1.4) < 0.3
+    rf.note_cue("blue box", np.array([[3.0, 1.0]]))
+    assert len(rf.place_points("the green box")) == 1  # one head noun, one cue key
+    rf.watch([])
+    seen.clear()
+    rf.observe(obs, pose, blank_map(), 2)
+    assert "bed" not in seen

@@ -50,7 +50,7 @@ def test_oracle_inprocess(tmp_path, fake_nav):
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["schema_version"] == R.RESULTS_SCHEMA_VERSION
     assert s["episodes"] == 6 and s["metrics"]["success"]["mean"] == 1.0
-    assert s["metrics"]["success"]["ci95"] == [1.0, 1.0]
+    assert s["metrics"]["success"]["ci95"] == pytest.approx([0.6097, 1.0], abs=1e-4)
     assert set(s["per_category"]) == {"Mug", "Apple", "Vase"}
     assert s["provenance"]["preset"]["name"] == "cow" and s["provenance"]["privileged"] is True
     md = (tmp_path / "run" / "summary.md").read_text()

@@ -3,7 +3,9 @@
 Evaluate and compare::
 
     vista-mani eval --env VistaObjectNav-v1 --split val --agent oracle --episodes 100 --workers 2 \\
-        --out runs/oracle-val [--preset cow] [--seed 0] [--resume] [--video] [--agent-opt k=v ...]
+        --out runs/oracle-val [--preset cow] [--seed 0] [--resume] [--video] [--agent-opt k=v ...] \\
+        [--episodes-file FILE] [--shard I/N] [--backend local|ray] [--episode-timeout S] ...
+    vista-mani merge runs/oracle-val runs/oracle-val-0of2 runs/oracle-val-1of2
     vista-mani report runs/oracle-val runs/random-val --out docs/report.md
     vista-mani agents list
 
@@ -43,6 +45,13 @@ EXIT_FAIL = 1
 EXIT_USAGE = 2
 
 
+class _Parser(argparse.ArgumentParser):
+    """A usage error is one line on stderr (exit 2), naming the argument and the value."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """Show defaults, but not the uninformative ones (None, False, empty lists)."""
 
@@ -73,6 +82,22 @@ def _nonneg_int(text: str) -> int:
     return v
 
 
+def _typed(name: str):
+    """An argparse ``type``: ``vista_mani.eval.run.config.<name>`` (imported when an option is
+    given, so the parser stays fast), its ``ValueError`` message shown as the error."""
+
+    def parse(text: str):
+        from vista_mani.eval.run import config
+
+        try:
+            return getattr(config, name)(text)
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+
+    parse.__name__ = name
+    return parse
+
+
 def _error(prog: str, msg: str, code: int) -> int:
     print(f"{prog}: error: {msg}", file=sys.stderr)
     return code
@@ -82,53 +107,15 @@ def _error(prog: str, msg: str, code: int) -> int:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from vista_mani.agents.api import parse_agent_opts
-    from vista_mani.eval import results as R
-    from vista_mani.eval.run import EvalConfig, EvalConfigError, WorkerStartError, evaluate
+    from vista_mani.eval.run.evaluate import cli
 
-    prog = "vista-mani eval"
-    try:
-        options = parse_agent_opts(args.agent_opt)
-    except ValueError as e:
-        return _error(prog, str(e), EXIT_USAGE)
-    config = EvalConfig(
-        out=args.out,
-        env_id=args.env,
-        split=args.split,
-        agent=args.agent,
-        agent_options=options,
-        episodes=args.episodes,
-        workers=args.workers,
-        preset=args.preset,
-        seed=args.seed,
-        resume=args.resume,
-        video=args.video,
-        width=args.width,
-        height=args.height,
-        dataset_root=args.dataset_root,
-        progress=not args.no_progress,
-        command_line=getattr(args, "argv", None),
-        episode_ids=args.episode_ids,
-    )
-    try:
-        res = evaluate(config)
-    except (EvalConfigError, R.ResultsError) as e:
-        return _error(prog, str(e), EXIT_USAGE)
-    except WorkerStartError as e:
-        return _error(prog, str(e), EXIT_FAIL)
-    except KeyboardInterrupt:
-        print(
-            f"\n{prog}: interrupted; finished episodes are in {args.out}/episodes.jsonl "
-            "(continue with --resume)",
-            file=sys.stderr,
-        )
-        return 130
-    print((res.out / R.SUMMARY_MD).read_text(encoding="utf-8"))
-    print(
-        f"{res.summary['episodes']} episodes ({res.ran} run now, {res.skipped} resumed, "
-        f"{res.errors} errors, {res.worker_crashes} worker crashes) -> {res.out}"
-    )
-    return 0
+    return cli(args)
+
+
+def cmd_merge(args: argparse.Namespace) -> int:
+    from vista_mani.eval.merge import cli
+
+    return cli(args)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -338,7 +325,7 @@ def _task_splits_root(parser: argparse.ArgumentParser, verb: str, root_help: str
 
 def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     fmt = _HelpFormatter
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="vista-mani",
         description="RoboTHOR-style object-navigation benchmark on ManiSkill3/SAPIEN.",
         formatter_class=fmt,
@@ -351,9 +338,14 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     e = sub.add_parser(
         "eval",
         help="evaluate a policy on an episode split",
-        description="Evaluate a policy on the first N episodes of a split. Writes OUT/episodes.jsonl "
-        "(one line per finished episode), OUT/summary.json and OUT/summary.md "
-        "(and OUT/videos/*.mp4 with --video).",
+        description="Evaluate a policy on the first N episodes of a split or of your own "
+        "--episodes-file. Every argument is checked before anything runs (exit 2, one line naming "
+        "it). OUT is locked for the run; OUT/run.json records the data set, code version, policy, "
+        "options and weight hashes at the start, and --resume refuses to mix in records of "
+        "anything else (--force overrides, recorded). Writes OUT/episodes.jsonl (a line per "
+        "finished episode, fsynced), OUT/summary.json, OUT/summary.md (OUT/videos/*.mp4 with "
+        "--video). --shard I/N runs every N-th episode; `vista-mani merge` joins the shards. "
+        "SIGTERM or Ctrl-C stops the workers and leaves a resumable run.",
         formatter_class=fmt,
     )
     e.add_argument("--env", default="VistaObjectNav-v1", help="environment id")
@@ -407,7 +399,16 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     e.add_argument(
         "--resume",
         action="store_true",
-        help="skip episodes already in OUT/episodes.jsonl (same configuration required)",
+        help="skip episodes already in OUT/episodes.jsonl (same run.json provenance required)",
+    )
+    e.add_argument(
+        "--force", action="store_true", help="with --resume: go on although run.json differs"
+    )
+    e.add_argument(
+        "--retry-errors",
+        action="store_true",
+        help="with --resume: run the episodes whose record is an error again (their error "
+        "lines are removed from OUT/episodes.jsonl first, so nothing counts twice)",
     )
     e.add_argument(
         "--video",
@@ -426,8 +427,64 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         metavar="DIR",
         help="data set root (default: the packaged data sets, or $VISTA_MANI_DATA)",
     )
+    e.add_argument(
+        "--episodes-file",
+        default=None,
+        metavar="FILE",
+        help="evaluate your own episodes (jsonl or jsonl.gz in the packaged record format, "
+        "docs/episode_format.md) instead of --split; every record is checked first",
+    )
+    e.add_argument(
+        "--shard",
+        type=_typed("parse_shard"),
+        default=None,
+        metavar="I/N",
+        help="run every N-th episode of the selection, starting at the I-th (0-based); merge the "
+        "N run directories with `vista-mani merge`",
+    )
+    e.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local: worker processes on this machine; ray: Ray actors (docs/cluster.md)",
+    )
+    e.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDR",
+        help="with --backend ray: join this Ray cluster (default: start a local Ray instance)",
+    )
+    e.add_argument(
+        "--episode-timeout",
+        type=_typed("parse_timeout"),
+        default=600.0,
+        metavar="SECONDS",
+        help="longest an episode (reset and every act/step) may take before its worker is killed "
+        "and it is recorded as an error; 'none' = no limit. The default is over 3x the slowest "
+        "legitimate episode recorded here (VISTA, 250 steps: 177 s on this 2-core CPU)",
+    )
+    e.add_argument(
+        "--max-worker-rss",
+        type=_typed("parse_positive"),
+        default=None,
+        metavar="MIB",
+        help="replace a worker between episodes once its resident memory exceeds MIB "
+        "(a policy that leaks memory)",
+    )
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_eval)
+
+    m = sub.add_parser(
+        "merge",
+        help="merge the run directories of a sharded evaluation into one run",
+        description="Merge shard run directories (--shard I/N, or --episode-ids) into OUT with a "
+        "recomputed summary; refuses provenance that differs in more than the shard, a live "
+        "shard, and an episode in two shards.",
+        formatter_class=fmt,
+    )
+    m.add_argument("out", metavar="OUT", help="new (or empty) run directory")
+    m.add_argument("shard_dirs", nargs="+", metavar="SHARD_DIR", help="run directories to merge")
+    m.set_defaults(func=cmd_merge)
 
     r = sub.add_parser(
         "report",

@@ -398,7 +398,7 @@ def render_summary_md(summary: Mapping[str, Any]) -> str:
         f"- terminations: {', '.join(f'{k} {v}' for k, v in summary.get('terminations', {}).items())};"
         f" invalid actions: {summary.get('invalid_actions', 0)}",
         "",
-        "## Metrics (mean [95 % bootstrap CI])",
+        "## Metrics (mean [95 % CI: Wilson for rates, bootstrap otherwise])",
         "",
     ]
     rows = []

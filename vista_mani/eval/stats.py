@@ -1,19 +1,32 @@
-"""Aggregation of per-episode records: means with 95 % bootstrap CIs, breakdowns, tables.
+"""Aggregation of per-episode records: means with 95 % intervals, paired differences, tables.
 
 Records are dicts (one per episode, e.g. the output of ``metrics.episode_metrics`` plus metadata
 such as ``object_type``). NaN, inf, missing and non-numeric values are never averaged silently:
 they are excluded from the mean and counted under ``"invalid"``. Booleans count as 0/1.
+
+Intervals: a rate (a 0/1 metric such as SR or oracle success) gets the Wilson score interval, which
+is never zero-width (at 0/6 it is [0, 0.39]; a percentile bootstrap would say [0, 0]); a continuous
+metric (SPL, DTG, nDTW, ...) gets the percentile bootstrap of the mean. Two runs over the same
+episodes are compared per episode (:func:`paired_difference`).
 """
 
 from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from statistics import NormalDist
 
 import numpy as np
 
 from vista_mani.eval.metrics import FAILURE_MODES
+
+RATE_METRICS: tuple[str, ...] = ("success", "oracle_success", "env_success")
+"""Metrics that are rates: their 0/1 values get the Wilson interval even when stored as 0 / 1
+numbers; any other metric whose values are all booleans is treated as a rate too."""
+WILSON = "wilson"
+BOOTSTRAP = "bootstrap"
+NEWCOMBE = "newcombe"
 
 
 def bootstrap_ci(
@@ -43,6 +56,106 @@ def bootstrap_ci(
     return float(lo), float(hi)
 
 
+def _z(alpha: float) -> float:
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+    return NormalDist().inv_cdf(1.0 - alpha / 2.0)
+
+
+def wilson_ci(successes: int, n: int, alpha: float = 0.05) -> tuple[float, float]:
+    """Wilson score interval of the rate ``successes / n``: its width stays > 0 at 0 / n and n / n,
+    where the sample proportion has no spread. ``n`` must be > 0 and 0 <= successes <= n."""
+    if n <= 0:
+        raise ValueError(f"wilson_ci: n must be > 0, got {n}")
+    if not 0 <= successes <= n:
+        raise ValueError(f"wilson_ci: successes must be in [0, {n}], got {successes}")
+    z = _z(alpha)
+    p = successes / n
+    z2n = z * z / n
+    center = (p + z2n / 2.0) / (1.0 + z2n)
+    half = z / (1.0 + z2n) * math.sqrt(p * (1.0 - p) / n + z2n / (4.0 * n))
+    lo = 0.0 if successes == 0 else max(0.0, center - half)
+    hi = 1.0 if successes == n else min(1.0, center + half)
+    return float(lo), float(hi)
+
+
+def is_rate(values: Sequence[float], name: str | None = None, raw: Sequence | None = None) -> bool:
+    """True when ``values`` are all 0 or 1 and the metric is a rate: ``name`` in
+    :data:`RATE_METRICS`, or every raw value (before conversion to float) a boolean."""
+    if len(values) == 0 or any(v not in (0.0, 1.0) for v in values):
+        return False
+    if name in RATE_METRICS:
+        return True
+    return raw is not None and all(isinstance(v, (bool, np.bool_)) for v in raw)
+
+
+def mean_ci(
+    values: Sequence[float], rate: bool, seed: int = 0, alpha: float = 0.05
+) -> tuple[float, float, str]:
+    """(lo, hi, method): Wilson for a rate (0/1 values), the percentile bootstrap otherwise."""
+    if rate:
+        lo, hi = wilson_ci(int(round(sum(values))), len(values), alpha)
+        return lo, hi, WILSON
+    lo, hi = bootstrap_ci(values, seed=seed, alpha=alpha)
+    return lo, hi, BOOTSTRAP
+
+
+def newcombe_paired_ci(
+    a: Sequence[float], b: Sequence[float], alpha: float = 0.05
+) -> tuple[float, float]:
+    """Interval of rate(b) - rate(a) for paired 0/1 outcomes: Newcombe's (1998) square-and-add
+    method 10, built from the two Wilson intervals and the (corrected) phi correlation of the
+    pairs, so it is not zero-width when every pair agrees (a bootstrap of all-zero differences is
+    [0, 0])."""
+    x = np.asarray(a, dtype=np.float64)
+    y = np.asarray(b, dtype=np.float64)
+    n = x.size
+    both, only_a = int(np.sum((x == 1) & (y == 1))), int(np.sum((x == 1) & (y == 0)))
+    only_b, neither = int(np.sum((x == 0) & (y == 1))), int(np.sum((x == 0) & (y == 0)))
+    pa, pb = (both + only_a) / n, (both + only_b) / n
+    la, ua = wilson_ci(both + only_a, n, alpha)
+    lb, ub = wilson_ci(both + only_b, n, alpha)
+    den = (both + only_a) * (only_b + neither) * (both + only_b) * (only_a + neither)
+    cross = both * neither - only_a * only_b
+    # the continuity-corrected phi of Newcombe's method 10: shrunk by n / 2, 0 in between
+    cross = cross - n / 2.0 if cross > n / 2.0 else (cross if cross < 0 else 0.0)
+    phi = cross / math.sqrt(den) if den > 0 else 0.0
+    d = pb - pa
+    lower = math.sqrt(max(0.0, (pb - lb) ** 2 - 2 * phi * (pb - lb) * (ua - pa) + (ua - pa) ** 2))
+    upper = math.sqrt(max(0.0, (ub - pb) ** 2 - 2 * phi * (ub - pb) * (pa - la) + (pa - la) ** 2))
+    return float(max(-1.0, d - lower)), float(min(1.0, d + upper))
+
+
+def paired_difference(
+    a: Mapping[str, object],
+    b: Mapping[str, object],
+    name: str | None = None,
+    seed: int = 0,
+    alpha: float = 0.05,
+    n_boot: int = 2000,
+) -> dict:
+    """mean(b - a) over the episode ids both runs have a finite value for (``a`` / ``b``: episode
+    id -> value), with its 95 % interval: Newcombe's paired interval for a rate (see
+    :func:`is_rate`), else the bootstrap of the per-episode differences (resampling episodes keeps
+    the pairing). Returns {"mean", "ci95", "n", "ci_method"}; mean and ci95 None when n = 0."""
+    ids = sorted(set(a) & set(b))
+    pairs = [(_as_number(a[i]), _as_number(b[i]), a[i], b[i]) for i in ids]
+    pairs = [p for p in pairs if p[0] is not None and p[1] is not None]
+    if not pairs:
+        return {"mean": None, "ci95": None, "n": 0, "ci_method": None}
+    xa = [p[0] for p in pairs]
+    xb = [p[1] for p in pairs]
+    raw = [p[2] for p in pairs] + [p[3] for p in pairs]
+    diff = np.asarray(xb) - np.asarray(xa)
+    if is_rate(xa + xb, name, raw):
+        lo, hi = newcombe_paired_ci(xa, xb, alpha)
+        method = NEWCOMBE
+    else:
+        lo, hi = bootstrap_ci(diff, n_boot=n_boot, alpha=alpha, seed=seed)
+        method = BOOTSTRAP
+    return {"mean": float(diff.mean()), "ci95": [lo, hi], "n": len(pairs), "ci_method": method}
+
+
 def _as_number(v) -> float | None:
     """A finite float for bool / int / float values (numpy scalars included), else None."""
     if isinstance(v, np.ndarray) and v.ndim == 0:
@@ -56,20 +169,28 @@ def _as_number(v) -> float | None:
 
 
 def summarize(records: list[dict], metrics: list[str], seed: int = 0) -> dict:
-    """Mean, 95 % bootstrap CI and valid count per metric.
+    """Mean, 95 % CI and valid count per metric; the CI is Wilson's for a rate (:func:`is_rate`),
+    the bootstrap's otherwise.
 
-    Returns {"episodes": n, "metrics": {name: {"mean": m, "ci95": [lo, hi], "n": k}},
-    "invalid": {name: count}}. k = number of finite values; a metric with none has mean and ci95
-    None.
+    Returns {"episodes": n, "metrics": {name: {"mean": m, "ci95": [lo, hi], "n": k, "ci_method":
+    "wilson" | "bootstrap"}}, "invalid": {name: count}}. k = number of finite values; a metric with
+    none has mean and ci95 None.
     """
     out: dict = {"episodes": len(records), "metrics": {}, "invalid": {}}
     for name in metrics:
-        vals = [_as_number(r.get(name)) for r in records]
+        raw = [r.get(name) for r in records]
+        vals = [_as_number(v) for v in raw]
         good = [v for v in vals if v is not None]
         out["invalid"][name] = len(vals) - len(good)
         if good:
-            lo, hi = bootstrap_ci(good, seed=seed)
-            out["metrics"][name] = {"mean": float(np.mean(good)), "ci95": [lo, hi], "n": len(good)}
+            valid_raw = [r for r, v in zip(raw, vals, strict=True) if v is not None]
+            lo, hi, method = mean_ci(good, is_rate(good, name, valid_raw), seed=seed)
+            out["metrics"][name] = {
+                "mean": float(np.mean(good)),
+                "ci95": [lo, hi],
+                "n": len(good),
+                "ci_method": method,
+            }
         else:
             out["metrics"][name] = {"mean": None, "ci95": None, "n": 0}
     return out

@@ -69,8 +69,15 @@ from vista_mani.envs.actions import ROTATE_LEFT, ROTATE_RIGHT
 #: (obs, landmark text) -> (H, W) relevance in [0, 1] (0.5 = the localizer's calibrated threshold)
 Detector = Callable[[dict, str], np.ndarray]
 
+
 #: Furniture every room of a type has in the scene generator's furniture plan (train-time knowledge
 #: of the domain, as the commonsense priors are): what shows that a doorway leads into that room.
+def _head(text: str) -> str:
+    """The head noun of a landmark text (its last word, lower case): cue keys are one per head."""
+    words = text.lower().split()
+    return words[-1] if words else ""
+
+
 ROOM_FURNITURE: dict[str, tuple[str, ...]] = {
     "kitchen": ("counter", "table"),
     "bedroom": ("bed", "dresser"),
@@ -208,6 +215,7 @@ class RouteFollower:
         self._door_steps = 0
         self._follower = PlanFollower()
         self._cues: dict[str, np.ndarray] = {}
+        self._watched: list[str] = []
         self.mode = "orient"
 
     # ------------------------------------------------------------------ state
@@ -230,8 +238,12 @@ class RouteFollower:
         """Update the progress from this step's pose, map and (``pass``) landmark detections."""
         self.pose, self.t = pose, int(t)
         self.mode = "orient" if not self.oriented else "follow"  # waypoint_action: "door"
-        if self.detector is not None and self.config.cue_bonus > 0:
-            for text in self.cue_texts():
+        if self.detector is not None:
+            texts = self.cue_texts() if self.config.cue_bonus > 0 else []
+            for text in self._watched:
+                if all(_head(text) != _head(t) for t in texts):
+                    texts.append(text)
+            for text in texts:
                 pts = self._points(obs, pose, text, stride=4)
                 if pts is not None:
                     self.note_cue(text, pts)
@@ -291,6 +303,26 @@ class RouteFollower:
         """Map points (N, 2) where ``text`` (a route cue, :meth:`cue_texts`) was detected so far."""
         return self._cues.get(text, np.zeros((0, 2)))
 
+    def watch(self, texts: Sequence[str]) -> None:
+        """Detect these texts every frame too (beside :meth:`cue_texts`), replacing the last set:
+        VISTA watches its immediate goal's place so that :meth:`place_points` can say where it was
+        seen. A room is watched through its furniture (:data:`ROOM_FURNITURE`)."""
+        out: list[str] = []
+        for text in texts:
+            for t in ROOM_FURNITURE.get(text, (text,)) if text else ():
+                if all(_head(t) != _head(o) for o in out):
+                    out.append(t)
+        self._watched = out
+
+    def place_points(self, place: str) -> np.ndarray:
+        """Map points (N, 2) where ``place`` was detected so far: a room's furniture
+        (:data:`ROOM_FURNITURE`), else a landmark, matched by head noun (the cue keys are one text
+        per head noun, so "the red vase" finds the points noted for "a blue vase")."""
+        texts = ROOM_FURNITURE.get(place, (place,)) if place else ()
+        heads = {_head(t) for t in texts}
+        pts = [v for k, v in self._cues.items() if _head(k) in heads]
+        return np.concatenate(pts) if pts else np.zeros((0, 2))
+
     def cue_texts(self) -> list[str]:
         """What shows the next doorway leads the right way: the furniture of the room it enters
         (:data:`ROOM_FURNITURE`) and the landmarks named after it, up to the following doorway
@@ -307,7 +339,7 @@ class RouteFollower:
                 texts.append(s.landmark)
         out, heads = [], set()
         for text in texts:
-            head = text.lower().split()[-1]
+            head = _head(text)
             if head not in heads:
                 heads.add(head)
                 out.append(text)

@@ -312,6 +312,9 @@ class VistaPolicy(CowPolicy):
             if imm != self._immediate:
                 refresh = refresh or bool(imm[1])
                 self._immediate = imm
+            rf.watch([self._immediate[0]])
+        elif rf is not None:
+            rf.watch([])
         elif self.alignment.imagines and mode == "dynamic" and (refresh or not self._immediate[1]):
             # the immediate goal itself ("a kitchen with a counter"), not the final goal: the two
             # modes imagine different things
@@ -500,7 +503,7 @@ class VistaPolicy(CowPolicy):
         immediate = np.zeros((0, 2))
         if self.ais.mode == "dynamic" and self._immediate[0]:
             immediate = (
-                rf.cue_points(self._immediate[0])
+                rf.place_points(self._immediate[0])
                 if rf is not None
                 else furniture_points(self.commonsense_cue, self._immediate[0])
             )

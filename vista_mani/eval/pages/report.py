@@ -1,10 +1,14 @@
-"""Comparison report over finished runs: ``vista-mani report RUN_DIR [RUN_DIR ...] --out docs/report.md``.
+"""Comparison report over finished runs: ``vista-mani report RUN_DIR [RUN_DIR ...] --out FILE``.
 
-Built only from the run directories' ``summary.json`` files (each carries its provenance), so a
-report can be regenerated anywhere the run folders are. Sections: one table comparing the runs
-(agent, preset, split, N, SR, SPL, SoftSPL, DTG with 95 % bootstrap CIs), per-category SR / SPL, the
-failure taxonomy, and the provenance of each run. Runs under different presets are flagged: their
-numbers are not comparable.
+Built from the run directories' ``summary.json`` files (each carries its provenance), so a report
+can be regenerated anywhere the run folders are. Sections: one table comparing the runs (agent,
+preset, split, N, SR, SPL, SoftSPL, DTG with 95 % intervals: Wilson for rates, bootstrap otherwise),
+paired differences to the first run, per-category SR / SPL, the failure taxonomy, and the provenance
+of each run. Runs under different presets are flagged: their numbers are not comparable.
+
+Paired differences use the runs' ``episodes.jsonl`` too: when a run played episodes the first run
+also played (same env, data set and preset), the difference per shared episode has a far tighter
+interval than two independent means, since both runs see the same easy and hard episodes.
 """
 
 from __future__ import annotations
@@ -19,6 +23,8 @@ from vista_mani.eval import stats
 from vista_mani.eval.pages.tables import format_number
 
 MAIN_METRICS: tuple[str, ...] = ("success", "spl", "soft_spl", "distance_to_goal")
+PAIRED_PROVENANCE: tuple[str, ...] = ("env_id", "dataset_sha256")
+"""Provenance fields two runs must share (with the preset name) for their episodes to be paired."""
 ROUTE_METRICS: tuple[str, ...] = ("ndtw", "sdtw")
 ROUTE_LABELS: dict[str, str] = {"ndtw": "nDTW", "sdtw": "sDTW"}
 
@@ -53,7 +59,7 @@ def build_report(run_dirs: Sequence[str | os.PathLike], title: str = "vista-mani
             "numbers are comparable only within one preset.",
             "",
         ]
-    lines += ["## Overview (mean [95 % bootstrap CI])", ""]
+    lines += ["## Overview (mean [95 % CI])", ""]
     # route runs (R2R) also report how closely the path followed the reference path
     metrics = list(MAIN_METRICS) + [
         m for m in ROUTE_METRICS if any(m in s.get("metrics", {}) for s in summaries)
@@ -82,9 +88,11 @@ def build_report(run_dirs: Sequence[str | os.PathLike], title: str = "vista-mani
             "(route runs; empty for runs without a reference path)."
             if len(metrics) > len(MAIN_METRICS)
             else "."
-        ),
+        )
+        + " Intervals: Wilson score for rates (SR), percentile bootstrap otherwise.",
         "",
     ]
+    lines += _paired_section(dirs, labels, summaries, metrics)
 
     lines += ["## Per category (SR / SPL)", ""]
     cats = sorted({c for s in summaries for c in s.get("per_category", {})})
@@ -150,6 +158,77 @@ def build_report(run_dirs: Sequence[str | os.PathLike], title: str = "vista-mani
         )
     )
     return "\n".join(lines)
+
+
+def _episode_values(run_dir: Path) -> dict[str, dict] | None:
+    """The run's records by episode id (the first per id, as in its summary); None without any."""
+    recs = R.read_jsonl(run_dir / R.EPISODES_FILE).records
+    if not recs:
+        return None
+    return {str(r.get("episode_id")): r for r in R.sort_records(recs, None)}
+
+
+def _pairing_problem(a: Mapping[str, Any], b: Mapping[str, Any]) -> str | None:
+    """Why two runs' episodes cannot be paired (their provenance differs), or None."""
+    pa, pb = a.get("provenance", {}), b.get("provenance", {})
+    for key in PAIRED_PROVENANCE:
+        if pa.get(key) != pb.get(key):
+            return f"different {key.replace('_', ' ')}"
+    if pa.get("preset", {}).get("name") != pb.get("preset", {}).get("name"):
+        return "different preset"
+    return None
+
+
+def _signed(entry: Mapping[str, Any]) -> str:
+    if entry.get("mean") is None:
+        return "n/a"
+    lo, hi = entry["ci95"]
+    return f"{entry['mean']:+.3f} [{lo:+.2f}, {hi:+.2f}]"
+
+
+def _paired_section(
+    dirs: Sequence[Path],
+    labels: Sequence[str],
+    summaries: Sequence[Mapping[str, Any]],
+    metrics: Sequence[str],
+) -> list[str]:
+    """Run minus the first run over their shared episodes, per metric; [] with nothing to pair."""
+    if len(dirs) < 2:
+        return []
+    base = _episode_values(dirs[0])
+    if base is None:
+        return []
+    rows, notes = [], []
+    names = [ROUTE_LABELS.get(m) or R.METRIC_LABELS[m] for m in metrics]
+    for d, label, s in zip(dirs[1:], labels[1:], summaries[1:], strict=True):
+        why = _pairing_problem(summaries[0], s)
+        other = _episode_values(d) if why is None else None
+        shared = sorted(set(base) & set(other)) if other is not None else []
+        if why is None and not shared:
+            why = "no shared episodes" if other is not None else "no episodes.jsonl"
+        if why is not None:
+            notes.append(f"{label}: not paired ({why}).")
+            continue
+        row: dict[str, Any] = {"run": f"{label} - {labels[0]}", "shared N": len(shared)}
+        for m, name in zip(metrics, names, strict=True):
+            a = {i: base[i].get(m) for i in shared}
+            b = {i: other[i].get(m) for i in shared}
+            row[name] = _signed(stats.paired_difference(a, b, m))
+        rows.append(row)
+    if not rows and not notes:
+        return []
+    lines = [f"## Paired differences (run - {labels[0]}, over shared episodes)", ""]
+    if rows:
+        lines.append(stats.format_table(rows, ["run", "shared N", *names]))
+        lines += [
+            "Mean per-episode difference over the episodes both runs played, with its 95 % "
+            "interval: Newcombe's paired score interval for SR, a paired bootstrap (episodes "
+            "resampled) otherwise. An interval that excludes 0 is a difference these episodes "
+            "resolve.",
+            "",
+        ]
+    lines += [*notes, ""] if notes else []
+    return lines
 
 
 def _mean(v: float | None) -> str:

@@ -8,12 +8,21 @@ How a run goes:
    the split's fixed order), that every episode's task has a scorer, and, for ``--resume``, that
    ``DIR/episodes.jsonl`` was written by the same configuration. Bad input raises
    :class:`EvalConfigError` naming the field and the value.
-2. Episodes run in ``workers`` processes (:mod:`.pool`, ``multiprocessing`` *spawn* context). Each
+2. The run directory is locked (:mod:`.rundir`: ``DIR/.lock``; a second run or a ``--resume``
+   beside a live one is refused) and ``DIR/run.json`` records the run's identity (data-set hash,
+   package version and commit, policy and options, weight hashes, seed, shard) before the first
+   episode; ``--resume`` refuses when any of it differs (``--force`` overrides, recorded there).
+   Episodes run on a backend: ``local`` (:mod:`.pool`, ``multiprocessing`` *spawn* workers) or
+   ``ray`` (:mod:`.ray_pool`, one actor per worker, a local instance or ``--ray-address``). Each
    worker starts with ``LP_NUM_THREADS=1 OMP_NUM_THREADS=1`` (and ``torch.set_num_threads(1)``) set
    before sapien or torch is imported, makes the environment once (``gym.make(env_id, preset=,
    split=, privileged=, width=, height=)`` wrapped in ManiSkill's ``CPUGymWrapper``) and the policy
    once, and then runs one episode per request with ``env.reset(seed=episode_seed, options={"episode":
-   ep})`` (:mod:`.loop`). ``workers=0`` runs everything in the calling process (debugging, tests).
+   ep})`` (:mod:`.loop`); a worker keeps to one scene while it has episodes left (:mod:`.schedule`:
+   a scene change rebuilds the scene). ``workers=0`` runs everything in the calling process
+   (debugging, tests; no isolation). ``--shard I/N`` runs every N-th episode; ``vista-mani merge``
+   joins shards (:mod:`vista_mani.eval.merge`). ``--episodes-file`` runs a user's own episodes,
+   validated first (:mod:`.episode_file`).
 3. The per-episode seed is :func:`episode_seed` (a hash of the base seed and the episode id): it
    seeds the environment's reset and the policy (``TaskSpec.seed``), so a record depends neither on
    the worker count nor on the order in which episodes ran.
@@ -22,11 +31,15 @@ How a run goes:
    writes ``summary.json`` / ``summary.md`` from the file, sorted by the split's order
    (:mod:`vista_mani.eval.results`), plus the tasks' own metrics (:mod:`.evaluate`).
 
-An exception in the policy (or in the simulator) ends the episode with termination ``"error"`` and a
-traceback summary in ``error``; the run goes on. A worker process that dies is reported: its episode
-is recorded as an ``"error"`` with the exit code, a fresh worker takes over, and the evaluation
-continues. A worker that cannot even start (environment or policy construction fails) aborts the run
-with :class:`WorkerStartError` and its traceback.
+An exception in the policy (or in the simulator), ``SystemExit`` included, ends the episode with
+termination ``"error"`` and a traceback summary in ``error``; the run goes on. An episode past
+``--episode-timeout`` seconds (default 600) has its worker killed: the record is an ``"error"``
+naming the timeout, with the steps taken so far. A worker process that dies (``os._exit``, a
+segfault) is reported the same way with its exit code, and a fresh worker takes over; a worker above
+``--max-worker-rss`` MiB is replaced between episodes. SIGTERM stops the workers and leaves a
+resumable run (exit 143); ``--resume --retry-errors`` runs error records again. A worker that cannot
+even start (environment or policy construction fails) aborts the run with
+:class:`WorkerStartError` and its traceback.
 
 The trajectory is ``info["agent_pose"]`` ([x, y, z, yaw_deg, horizon_deg]) after reset and after every
 step (:mod:`.trajectory`); the runner reads it for bookkeeping, the policy never sees ``info``.

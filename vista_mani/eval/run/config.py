@@ -5,6 +5,8 @@ the value."""
 from __future__ import annotations
 
 import hashlib
+import importlib
+import math
 import os
 import sys
 from dataclasses import dataclass, field
@@ -58,6 +60,56 @@ class EvalConfig:
     command_line: list[str] | None = None
     episode_ids: list[str] | None = None
     """Run only these episodes (split order); with ``episodes``, taken from that prefix."""
+    episodes_file: str | None = None
+    """A user's own episodes (jsonl / jsonl.gz in the packaged record format) instead of ``split``."""
+    shard: tuple[int, int] | None = None
+    """``(i, n)``: run every n-th episode of the selection, starting at index i (0 <= i < n)."""
+    backend: str = "local"
+    """``"local"`` (spawned worker processes) or ``"ray"`` (Ray actors)."""
+    ray_address: str | None = None
+    """Ray cluster address for ``backend="ray"`` (None: start a local Ray instance)."""
+    episode_timeout: float | None = 600.0
+    """Seconds one episode (reset + all its act/step calls) may take before its worker is killed and
+    the episode recorded as an error; None disables the limit. 600 s is over 3x the slowest
+    legitimate episode of the 2,569 recorded under runs/ here (VISTA, 250 steps of the cow preset:
+    177 s on this 2-core CPU, two workers sharing it); the challenge preset's 500 steps would take
+    about twice that, still under the limit."""
+    max_worker_rss_mb: float | None = None
+    """Recycle a worker between episodes once its resident memory exceeds this many MiB."""
+    force: bool = False
+    """With ``resume``: continue even when the run directory's provenance differs (recorded)."""
+    retry_errors: bool = False
+    """With ``resume``: run again the episodes whose record is an error."""
+
+
+def parse_positive(text: str) -> float:
+    """A command-line number > 0 (``--max-worker-rss``); ``ValueError`` says what was wrong."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"expected a number > 0, got {text!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise ValueError(f"expected a finite number > 0, got {text!r}")
+    return v
+
+
+def parse_timeout(text: str) -> float | None:
+    """``--episode-timeout``: seconds > 0, or ``none`` / ``off`` for no limit."""
+    return None if text.strip().lower() in ("none", "off") else parse_positive(text)
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """``--shard I/N`` as ``(I, N)``, 0 <= I < N."""
+    i, sep, n = text.partition("/")
+    try:
+        if not sep:
+            raise ValueError
+        shard = int(i), int(n)
+    except ValueError:
+        raise ValueError(f"expected I/N such as 0/4, got {text!r}") from None
+    if not (shard[1] >= 1 and 0 <= shard[0] < shard[1]):
+        raise ValueError(f"expected I/N with 0 <= I < N, got {text!r}")
+    return shard
 
 
 def episode_seed(base_seed: int, episode_id: str) -> int:
@@ -88,6 +140,16 @@ class WorkerSetup:
     video_dir: str | None
     trace_dir: str | None = None
     """Where a policy's per-step trace goes (policies with ``episode_trace() -> list[dict]``)."""
+    dataset_root: str | None = None
+    """The data set root the env loads scenes / splits from (None: the packaged data sets)."""
+    episode_timeout: float | None = None
+    """Seconds one episode may take in a worker (enforced by the parent / backend)."""
+    max_worker_rss_mb: float | None = None
+    """Recycle a worker between episodes above this resident memory (MiB)."""
+    env_episodes: list[dict] | None = None
+    """Episodes the env is built with (``episodes=`` of the Vista envs) when the run's episodes do not
+    come from the packaged data sets (``--dataset-root``, ``--episodes-file``), so that building the
+    env never reads a packaged split; the run's first episode is enough (resets get theirs)."""
 
     def record_identity(self, ep: dict, index: int, seed: int) -> dict[str, Any]:
         """The record fields that do not depend on how the episode went (EpisodeRecord keywords)."""
@@ -141,12 +203,56 @@ class RunPlan:
     order: list[str]
     """Every episode id of the split, in the split's order (summary order)."""
     selected: list[dict]
+    """The episodes of this run (this shard's, with ``--shard``), in selection order."""
     done: dict[str, dict]
     """Records already in episodes.jsonl (``--resume``), by episode id."""
     jsonl: Path
     dropped_partial: bool
     privileged: bool
     options: dict[str, Any]
+    positions: list[int] = field(default_factory=list)
+    """Each selected episode's index in the unsharded selection (its record's ``episode_index``)."""
+
+    def jobs(self) -> list[tuple[int, dict]]:
+        """(episode_index, episode) of the selected episodes that have no record yet."""
+        return [
+            (i, ep)
+            for i, ep in zip(self.positions, self.selected, strict=True)
+            if str(ep["id"]) not in self.done
+        ]
+
+
+def one_line(e: BaseException) -> str:
+    """An exception as one line: its message with newlines folded, or its type without one."""
+    text = " ".join(str(e).split())
+    return text or type(e).__name__
+
+
+def _check_env(env_id: str) -> None:
+    """``--env``: a registered gymnasium id, or ``module:Id`` whose module imports (the id itself is
+    looked up when a worker makes the env; a failure there stops the run with its traceback)."""
+    if not isinstance(env_id, str) or not env_id.strip():
+        raise EvalConfigError(f"--env {env_id!r}: expected an environment id")
+    if ":" in env_id:
+        module = env_id.partition(":")[0]
+        try:
+            importlib.import_module(module)
+        except Exception as e:
+            raise EvalConfigError(
+                f"--env {env_id!r}: cannot import module {module!r} ({one_line(e)})"
+            ) from None
+        return
+    try:
+        import gymnasium as gym
+
+        import vista_mani.envs  # noqa: F401  (registers the Vista environments)
+    except ImportError as e:
+        raise EvalConfigError(f"--env {env_id!r}: cannot load the environments ({e})") from None
+    if env_id not in gym.registry:
+        known = ", ".join(sorted(k for k in gym.registry if k.startswith("Vista")))
+        raise EvalConfigError(
+            f"--env {env_id!r}: unknown environment (vista-mani's: {known}; or module:EnvId)"
+        )
 
 
 def _load_episodes(config: EvalConfig) -> Any:
@@ -160,7 +266,7 @@ def _load_episodes(config: EvalConfig) -> Any:
             return load_split(config.split, task=task, root=Path(config.dataset_root))
         return load_split(config.split, task=task)
     except (KeyError, FileNotFoundError, ValueError) as e:
-        raise EvalConfigError(f"--split {config.split!r}: {e}") from e
+        raise EvalConfigError(f"--split {config.split!r}: {one_line(e)}") from e
 
 
 def _load_preset(config: EvalConfig) -> Any:
@@ -181,6 +287,8 @@ def _load_preset(config: EvalConfig) -> Any:
 def _select(config: EvalConfig, all_eps: list[dict]) -> list[dict]:
     """The episodes ``--episodes`` / ``--episode-ids`` pick, in the split's order, checked."""
     if config.episodes is not None:
+        if isinstance(config.episodes, bool) or not isinstance(config.episodes, int):
+            raise EvalConfigError(f"--episodes must be an integer > 0, got {config.episodes!r}")
         if config.episodes <= 0:
             raise EvalConfigError(f"--episodes must be > 0, got {config.episodes}")
         if config.episodes > len(all_eps):
@@ -216,9 +324,96 @@ def _select(config: EvalConfig, all_eps: list[dict]) -> list[dict]:
     return selected
 
 
-def _check_resume(jsonl: Path, records: list[dict], expect: dict[str, Any]) -> dict[str, dict]:
-    """The records already written, by episode id, after checking they come from this configuration."""
-    done: dict[str, dict] = {}
+def _check_run_options(config: EvalConfig) -> None:
+    """The options that need no data: workers, backend, shard, limits, resume flags."""
+    if (
+        isinstance(config.workers, bool)
+        or not isinstance(config.workers, int)
+        or config.workers < 0
+    ):
+        raise EvalConfigError(f"--workers must be an integer >= 0, got {config.workers!r}")
+    if config.backend not in ("local", "ray"):
+        raise EvalConfigError(f"--backend {config.backend!r}: expected 'local' or 'ray'")
+    if config.backend == "ray" and config.workers < 1:
+        raise EvalConfigError(
+            f"--workers must be >= 1 with --backend ray, got {config.workers} (one actor each)"
+        )
+    if config.ray_address is not None and config.backend != "ray":
+        raise EvalConfigError(
+            f"--ray-address {config.ray_address!r} needs --backend ray (got {config.backend!r})"
+        )
+    for name, value in (
+        ("--episode-timeout", config.episode_timeout),
+        ("--max-worker-rss", config.max_worker_rss_mb),
+    ):
+        if value is None:
+            continue
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        if not ok or not math.isfinite(value) or value <= 0:
+            raise EvalConfigError(f"{name} must be a finite number > 0, got {value!r}")
+    if config.shard is not None:
+        s = config.shard
+        ok = isinstance(s, tuple | list) and len(s) == 2
+        ok = ok and all(isinstance(v, int) and not isinstance(v, bool) for v in s)
+        if not ok or not (s[1] >= 1 and 0 <= s[0] < s[1]):
+            raise EvalConfigError(f"--shard {s!r}: expected I/N with 0 <= I < N")
+    if config.force and not config.resume:
+        raise EvalConfigError("--force only applies with --resume (it overrides its check)")
+    if config.retry_errors and not config.resume:
+        raise EvalConfigError("--retry-errors only applies with --resume")
+    if config.dataset_root is not None and not Path(config.dataset_root).is_dir():
+        raise EvalConfigError(f"--dataset-root {config.dataset_root}: no such directory")
+
+
+def _check_out(out: Path) -> None:
+    """``--out``: a directory or a path one can create (creation is tried before the first
+    episode, by the run-directory lock)."""
+    if out.exists() and not out.is_dir():
+        raise EvalConfigError(f"--out {out}: exists and is not a directory")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise EvalConfigError(f"--out {out}: {parent} is not a directory")
+            break
+
+
+def _check_policy(spec: str, factory: Any, options: dict[str, Any]) -> bool:
+    """Whether the policy is privileged, after checking every option value in this process: the
+    factory's ``validate_options(options)`` classmethod when it has one, otherwise by building the
+    policy once (and dropping it), so that a bad value stops the run before any worker starts."""
+    what = f"--agent {spec}" + (f" --agent-opt {R.to_jsonable(options)}" if options else "")
+    try:
+        privileged = policy_is_privileged(factory, options)
+    except Exception as e:
+        raise EvalConfigError(f"--agent-opt ({spec}): {one_line(e)}") from None
+    validate = getattr(factory, "validate_options", None)
+    try:
+        if callable(validate):
+            validate(dict(options))
+            return privileged
+        policy = factory(**options)
+    except Exception as e:
+        raise EvalConfigError(f"{what}: {type(e).__name__}: {one_line(e)}") from None
+    for meth in ("reset", "act"):
+        if not callable(getattr(policy, meth, None)):
+            raise EvalConfigError(f"--agent {spec}: the policy it builds has no {meth}() method")
+    declared = bool(getattr(policy, "privileged", False))
+    if declared != privileged:
+        raise EvalConfigError(
+            f"--agent {spec}: the policy instance says privileged={declared}, its class/factory "
+            f"privileged={privileged}; declare it on the class"
+        )
+    close = getattr(policy, "close", None)
+    if callable(close):
+        try:
+            close()
+        except Exception as e:  # a failing close is the worker's problem, not the user's input
+            print(f"[vista-mani] policy check: close() raised {one_line(e)}", file=sys.stderr)
+    return privileged
+
+
+def check_resume(jsonl: Path, records: list[dict], expect: dict[str, Any]) -> None:
+    """Refuse records of another configuration (the :data:`RESUME_KEYS` of each record)."""
     for n, rec in enumerate(records, 1):
         for key in RESUME_KEYS:
             if R.to_jsonable(rec.get(key)) != R.to_jsonable(expect[key]):
@@ -227,12 +422,35 @@ def _check_resume(jsonl: Path, records: list[dict], expect: dict[str, Any]) -> d
                     f"{rec.get(key)!r}, but this run has {key}={expect[key]!r}; --resume needs "
                     "the same configuration (or choose another --out)"
                 )
-        done.setdefault(str(rec.get("episode_id")), rec)
-    return done
+
+
+def resume_state(config: EvalConfig, plan: RunPlan) -> RunPlan:
+    """``plan`` with ``done`` / ``dropped_partial`` read from its episodes.jsonl now (the run
+    directory's lock held); refuses existing records without ``--resume``, or of another
+    configuration. With ``retry_errors``, error records do not count as done."""
+    existing = R.read_jsonl(plan.jsonl)
+    done: dict[str, dict] = {}
+    if existing.records or existing.dropped_partial:
+        if not config.resume:
+            raise EvalConfigError(
+                f"{plan.jsonl} already holds {len(existing.records)} episode records; pass --resume "
+                "to continue that run, or choose another --out"
+            )
+        first = plan.selected[0] if plan.selected else {"id": "", "shortest_path_length": 0}
+        check_resume(plan.jsonl, existing.records, plan.setup.record_identity(first, 0, 0))
+        for rec in existing.records:
+            if config.retry_errors and rec.get("termination") == "error":
+                continue
+            done.setdefault(str(rec.get("episode_id")), rec)
+    plan.done, plan.dropped_partial = done, existing.dropped_partial
+    return plan
 
 
 def prepare(config: EvalConfig, episode_set: Any = None) -> RunPlan:
-    """Validate ``config`` (nothing is written) and return the resolved run plan."""
+    """Validate ``config`` (nothing is written) and return the resolved run plan.
+
+    ``episode_set`` (``.episodes``, ``.sha256``) replaces loading the split; with ``episodes_file``
+    it must be given (:func:`vista_mani.eval.run.evaluate.load_episode_set` loads the file)."""
     preset = _load_preset(config)
     try:
         factory = resolve_policy(config.agent)
@@ -241,15 +459,25 @@ def prepare(config: EvalConfig, episode_set: Any = None) -> RunPlan:
         raise EvalConfigError(f"--agent: {e}") from None
     except PolicyOptionError as e:
         raise EvalConfigError(f"--agent-opt: {e}") from None
-    if not isinstance(config.workers, int) or config.workers < 0:
-        raise EvalConfigError(f"--workers must be an integer >= 0, got {config.workers!r}")
+    _check_run_options(config)
+    out = Path(config.out)
+    _check_out(out)
+    _check_env(config.env_id)
+    if episode_set is None and config.episodes_file is not None:
+        raise EvalConfigError("--episodes-file: prepare() needs the loaded episode set")
     eps = episode_set if episode_set is not None else _load_episodes(config)
     all_eps = list(eps.episodes)
     selected = _select(config, all_eps)
-    out = Path(config.out)
-    if out.exists() and not out.is_dir():
-        raise EvalConfigError(f"--out {out}: exists and is not a directory")
-    privileged = policy_is_privileged(factory, options)
+    positions = list(range(len(selected)))
+    if config.shard is not None:
+        i, n = config.shard
+        if i >= len(selected):
+            raise EvalConfigError(
+                f"--shard {i}/{n}: no episodes (the selection has {len(selected)} episodes)"
+            )
+        positions, selected = positions[i::n], selected[i::n]
+    privileged = _check_policy(config.agent, factory, options)
+    custom = config.dataset_root is not None or config.episodes_file is not None
     setup = WorkerSetup(
         env_id=config.env_id,
         split=config.split,
@@ -265,27 +493,22 @@ def prepare(config: EvalConfig, episode_set: Any = None) -> RunPlan:
         base_seed=int(config.seed),
         video_dir=str(out / "videos") if config.video else None,
         trace_dir=str(out / "traces"),
+        dataset_root=None if config.dataset_root is None else str(config.dataset_root),
+        episode_timeout=config.episode_timeout,
+        max_worker_rss_mb=config.max_worker_rss_mb,
+        env_episodes=[selected[0]] if custom and selected else None,
     )
-    jsonl = out / R.EPISODES_FILE
-    done: dict[str, dict] = {}
-    existing = R.read_jsonl(jsonl)
-    if existing.records or existing.dropped_partial:
-        if not config.resume:
-            raise EvalConfigError(
-                f"{jsonl} already holds {len(existing.records)} episode records; pass --resume to "
-                "continue that run, or choose another --out"
-            )
-        first = selected[0] if selected else {"id": "", "shortest_path_length": 0}
-        done = _check_resume(jsonl, existing.records, setup.record_identity(first, 0, 0))
-    return RunPlan(
+    plan = RunPlan(
         preset=preset,
         setup=setup,
         episode_set=eps,
         order=[str(ep["id"]) for ep in all_eps],
         selected=selected,
-        done=done,
-        jsonl=jsonl,
-        dropped_partial=existing.dropped_partial,
+        done={},
+        jsonl=out / R.EPISODES_FILE,
+        dropped_partial=False,
         privileged=privileged,
         options=options,
+        positions=positions,
     )
+    return resume_state(config, plan)

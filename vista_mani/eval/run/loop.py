@@ -6,8 +6,10 @@ Per step the policy sees the observation (privileged keys removed unless it decl
 (``None``, unknown name or index) is a step in which nothing happens: the env is not stepped, the last
 state repeats in the trajectory and ``invalid_actions`` counts it. ``Stop`` ends the episode with
 termination ``"stop"``, the preset's ``max_steps`` with ``"timeout"``, an exception in the policy or
-the simulator with ``"error"`` and a traceback summary in ``error``. The task's scorer
-(:mod:`vista_mani.eval.run.tasks`) fills in the metrics.
+the simulator (``SystemExit`` included) or an action that cannot even be classified with ``"error"``
+and a traceback summary in ``error``. The task's scorer (:mod:`vista_mani.eval.run.tasks`) fills in
+the metrics. A :class:`Progress` sink sees the trajectory grow, so that an episode whose worker dies
+or is killed keeps the steps it took (:func:`crash_record`).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import time
 import traceback
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from vista_mani.agents.api import ACTION_NAMES, PRIVILEGED_KEYS, TaskSpec, action_to_index
 from vista_mani.agents.registry import make_policy
@@ -53,12 +55,37 @@ def _episode_instruction(ep: Mapping[str, Any]) -> str | None:
     return None if v is None else str(v)
 
 
+def _accepts_episodes(env_id: str) -> bool:
+    """Whether the registered env class takes ``episodes=`` (the Vista envs do)."""
+    import inspect
+
+    try:
+        from mani_skill.utils.registration import REGISTERED_ENVS
+    except ImportError:
+        return False
+    spec = REGISTERED_ENVS.get(env_id)
+    cls = getattr(spec, "cls", None)
+    if cls is None:
+        return False
+    try:
+        return "episodes" in inspect.signature(cls.__init__).parameters
+    except (TypeError, ValueError):
+        return False
+
+
 def make_env(setup: WorkerSetup) -> Any:
-    """``gym.make`` the setup's environment (ManiSkill envs wrapped in ``CPUGymWrapper``)."""
+    """``gym.make`` the setup's environment (ManiSkill envs wrapped in ``CPUGymWrapper``).
+
+    With ``setup.env_episodes`` (``--dataset-root`` / ``--episodes-file``) an env that takes
+    ``episodes=`` is built with them, so it never reads the packaged split of ``setup.split``
+    (which a user's data set root need not match); every reset still gets its own episode."""
     import gymnasium as gym
 
     if ":" not in setup.env_id:
         import vista_mani.envs  # noqa: F401  (registers VistaObjectNav-v1)
+    kwargs: dict[str, Any] = {}
+    if setup.env_episodes and ":" not in setup.env_id and _accepts_episodes(setup.env_id):
+        kwargs["episodes"] = list(setup.env_episodes)
     env = gym.make(
         setup.env_id,
         preset=setup.preset_name,
@@ -66,6 +93,7 @@ def make_env(setup: WorkerSetup) -> Any:
         privileged=setup.privileged,
         width=setup.width,
         height=setup.height,
+        **kwargs,
     )
     if _is_maniskill_env(env):
         from mani_skill.utils.wrappers import CPUGymWrapper
@@ -74,29 +102,68 @@ def make_env(setup: WorkerSetup) -> Any:
     return env
 
 
-def crash_record(ep: dict, index: int, setup: WorkerSetup, message: str) -> EpisodeRecord:
-    """The record of an episode that never ran to an end: its worker died, or the bookkeeping failed."""
+def crash_record(
+    ep: dict, index: int, setup: WorkerSetup, message: str, traj: Trajectory | None = None
+) -> EpisodeRecord:
+    """The record of an episode that never ran to an end: its worker died or was killed, or the
+    bookkeeping failed. ``traj`` is what the episode had observed by then (its steps are kept)."""
     seed = episode_seed(setup.base_seed, str(ep["id"]))
+    traj = traj if traj is not None else Trajectory()
     return EpisodeRecord(
         **setup.record_identity(ep, index, seed),
-        **scorer_for(episode_task(ep)).error_score(ep, Trajectory()).record_fields(),
-        steps=0,
+        **scorer_for(episode_task(ep)).error_score(ep, traj).record_fields(),
+        steps=int(traj.steps),
         termination="error",
         error=message,
-        invalid_actions=0,
-        target_ever_seen=False,
+        invalid_actions=int(traj.invalid_actions),
+        target_ever_seen=bool(traj.target_ever_seen),
         env_success=None,
-        trajectory=[],
+        trajectory=[list(p) for p in traj.poses],
         video=None,
         wall_time_s=0.0,
     )
 
 
-class EpisodeRunner:
-    """Owns one environment and one policy; runs episodes one at a time."""
+def safe_repr(value: Any, limit: int = 80) -> str:
+    """``repr(value)`` cut to ``limit`` characters; the type name when even ``repr`` fails."""
+    try:
+        text = repr(value)
+    except BaseException:
+        return f"<{type(value).__name__} object>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
-    def __init__(self, setup: WorkerSetup) -> None:
+
+class Progress(Protocol):
+    """Where a worker mirrors each episode's trajectory as it grows, so that the parent can keep the
+    steps already taken when the worker dies or is killed mid-episode."""
+
+    def begin(self, index: int) -> None:
+        """Episode ``index`` (its position in the job list) starts; forget the previous one."""
+
+    def update(self, traj: Trajectory) -> None:
+        """``traj`` gained a state (after reset or a step)."""
+
+
+POLICY_ERRORS: tuple[type[BaseException], ...] = (Exception, SystemExit)
+"""What a policy or env may raise and cost only its episode in the caller's process: ``SystemExit``
+too (``sys.exit`` in a policy must not end the run); ``KeyboardInterrupt`` (Ctrl-C) stops the run."""
+WORKER_POLICY_ERRORS: tuple[type[BaseException], ...] = (*POLICY_ERRORS, KeyboardInterrupt)
+"""In a worker process, which ignores SIGINT (the parent handles Ctrl-C), a ``KeyboardInterrupt`` can
+only come from the policy itself, so it costs only the episode as well."""
+
+
+class EpisodeRunner:
+    """Owns one environment and one policy; runs episodes one at a time.
+
+    ``in_worker``: this runs in a worker process (see :data:`WORKER_POLICY_ERRORS`). ``progress``
+    mirrors each episode's trajectory as it grows (see :class:`Progress`)."""
+
+    def __init__(
+        self, setup: WorkerSetup, in_worker: bool = False, progress: Progress | None = None
+    ) -> None:
         self.setup = setup
+        self.progress = progress
+        self._catch = WORKER_POLICY_ERRORS if in_worker else POLICY_ERRORS
         self.policy = make_policy(setup.agent, setup.agent_options)
         declared = bool(getattr(self.policy, "privileged", False))
         if declared != setup.privileged:
@@ -109,6 +176,8 @@ class EpisodeRunner:
         self._topdowns: dict[str, Any] = {}
         self._warned_topdown = False
         self._instruction: str | None = None
+        self._traj: Trajectory | None = None
+        """The running episode's trajectory (kept by :meth:`run_episode_safe`'s error record)."""
 
     def close(self) -> None:
         with contextlib.suppress(Exception):
@@ -176,13 +245,16 @@ class EpisodeRunner:
         t0 = time.perf_counter()
         s = self.setup
         seed = episode_seed(s.base_seed, str(ep["id"]))
-        traj = Trajectory()
+        traj = self._traj = Trajectory()
         termination: str | None = None
         error: str | None = None
         info: Mapping[str, Any] = {}
         video = None
         video_path = None
         self._instruction = _episode_instruction(ep)
+        catch = self._catch
+        if self.progress is not None:
+            self.progress.begin(index)
         try:
             if self._env_broken:
                 self.env.close()
@@ -190,13 +262,14 @@ class EpisodeRunner:
                 self._env_broken = False
             obs, info = self.env.reset(seed=seed, options={"episode": ep})
             traj.observe(info)
-        except Exception as e:
+            self._mirror(traj)
+        except catch as e:
             self._env_broken = True
             termination, error = "error", "env.reset failed: " + short_traceback(e)
         if termination is None:
             try:
                 self.policy.reset(self._task(ep, seed))
-            except Exception as e:
+            except catch as e:
                 termination, error = "error", "policy.reset raised: " + short_traceback(e)
         if termination is None:
             try:  # after the reset, so the first frame already has the policy's overlay layout
@@ -212,18 +285,28 @@ class EpisodeRunner:
                 break
             try:
                 action = self.policy.act(self._policy_obs(obs))
-            except Exception as e:
+            except catch as e:
                 termination, error = "error", "policy.act raised: " + short_traceback(e)
                 break
-            idx = action_to_index(action)
+            try:
+                idx = action_to_index(action)
+            except catch as e:  # e.g. a str subclass whose __str__ raises
+                termination = "error"
+                error = (
+                    f"policy.act returned an action that cannot be read: {safe_repr(action)} "
+                    f"(type {type(action).__name__}): {safe_repr(e, 200)}"
+                )
+                break
             traj.steps += 1
             if idx is None:
                 traj.repeat_last()
+                self._mirror(traj)
             else:
                 try:
                     obs, _, _, _, info = self.env.step(idx)
                     traj.observe(info)
-                except Exception as e:
+                    self._mirror(traj)
+                except catch as e:
                     self._env_broken = True
                     termination, error = "error", "env.step failed: " + short_traceback(e)
                     break
@@ -231,7 +314,9 @@ class EpisodeRunner:
                     termination = "stop"
             if video is not None:
                 try:
-                    name = ACTION_NAMES[idx] if idx is not None else f"invalid {action!r}"[:40]
+                    name = (
+                        ACTION_NAMES[idx] if idx is not None else f"invalid {safe_repr(action, 30)}"
+                    )
                     label = f"{ep['id']} step {traj.steps}: {name}"
                     video.add(obs["rgb"], traj.poses[-1], label, *self._overlay())
                 except Exception as e:
@@ -261,6 +346,10 @@ class EpisodeRunner:
             wall_time_s=round(time.perf_counter() - t0, 4),
         )
 
+    def _mirror(self, traj: Trajectory) -> None:
+        if self.progress is not None:
+            self.progress.update(traj)
+
     def _score(
         self,
         ep: dict,
@@ -284,14 +373,19 @@ class EpisodeRunner:
         return scorer.error_score(ep, traj), env_success, termination, error
 
     def run_episode_safe(self, ep: dict, index: int) -> EpisodeRecord:
-        """:meth:`run_episode`, but a failure of the bookkeeping itself becomes an error record too."""
+        """:meth:`run_episode`, but a failure of the bookkeeping itself (or a policy's exception that
+        escaped it, e.g. ``SystemExit`` from ``video_overlay``) becomes an error record too."""
+        self._traj = None
         try:
             return self.run_episode(ep, index)
-        except Exception as e:
+        except self._catch as e:
             self._env_broken = True
             msg = "runner failed: " + short_traceback(e)
             print(f"[vista-mani] episode {ep.get('id')}: {msg}", file=sys.stderr)
-            return crash_record(ep, index, self.setup, msg)
+            try:
+                return crash_record(ep, index, self.setup, msg, self._traj)
+            except Exception:  # the trajectory itself is what broke the bookkeeping
+                return crash_record(ep, index, self.setup, msg)
 
     def _task(self, ep: dict, seed: int) -> TaskSpec:
         return TaskSpec(
