@@ -120,3 +120,38 @@ def test_reconfigure_only_when_scene_changes(env):
         seed=1, options={"episode": handmade_episode(scene_id="hand_001", x=3.5, y=1.0)}
     )
     assert not info["reconfigure"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("preset", "user_limit", "ends"), [("cow", None, 250), ("cow", 12, 12)])
+def test_plain_gym_truncates_at_the_presets_budget(preset, user_limit, ends):
+    """ManiSkill's registered time limit used to replace the env's truncation (cow ran to 500)."""
+    from mani_skill.utils.gym_utils import find_max_episode_steps_value
+    from mani_skill.utils.wrappers import CPUGymWrapper
+
+    import vista_mani.envs  # noqa: F401
+    from vista_mani.envs.scenes.catalog import register_scene
+
+    register_scene(handmade_scene())
+    kw = {} if user_limit is None else {"max_episode_steps": user_limit}
+    e = CPUGymWrapper(
+        gym.make(
+            "VistaObjectNav-v1",
+            preset=preset,
+            width=32,
+            height=32,
+            episodes=[handmade_episode()],
+            **kw,
+        )
+    )
+    try:
+        assert find_max_episode_steps_value(e) == ends
+        e.reset(seed=0, options={"episode": handmade_episode()})
+        steps, trunc = 0, False
+        while not trunc and steps < 261:
+            _, _, term, trunc, _ = e.step(1)  # RotateLeft: never terminates
+            assert not term
+            steps += 1
+        assert trunc and steps == ends
+    finally:
+        e.close()

@@ -9,5 +9,9 @@ from vista_mani.envs import camera_agent as _camera_agent  # noqa: F401  (regist
 from vista_mani.envs.tasks.lang_nav import VistaLangObjectNavEnv
 from vista_mani.envs.tasks.object_nav import VistaObjectNavEnv
 from vista_mani.envs.tasks.r2r_nav import VistaR2REnv
+from vista_mani.envs.time_limit import use_preset_time_limit
+
+for _env_id in ("VistaObjectNav-v1", "VistaLangObjectNav-v1", "VistaR2R-v1"):
+    use_preset_time_limit(_env_id)
 
 __all__ = ["VistaLangObjectNavEnv", "VistaObjectNavEnv", "VistaR2REnv"]

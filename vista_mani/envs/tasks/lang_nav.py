@@ -9,7 +9,7 @@ from vista_mani.envs.episodes.schema import LANGOBJECTNAV, parse_lang_split
 from vista_mani.envs.tasks.object_nav import VistaObjectNavEnv
 
 
-@register_env("VistaLangObjectNav-v1", max_episode_steps=500)
+@register_env("VistaLangObjectNav-v1")
 class VistaLangObjectNavEnv(VistaObjectNavEnv):
     """
     **Task Description:**

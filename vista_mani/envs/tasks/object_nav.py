@@ -72,7 +72,17 @@ class ObjectNavState:
         return self._follower_goal
 
 
-@register_env("VistaObjectNav-v1", max_episode_steps=500)
+def sapien_cuda_available() -> bool:
+    """Whether SAPIEN finds a CUDA device (for GPU simulation and rendering), whatever torch's
+    build: a CPU-only torch on a GPU machine must not force the lavapipe CPU renderer."""
+    try:
+        sapien.Device("cuda")
+    except RuntimeError:
+        return False
+    return True
+
+
+@register_env("VistaObjectNav-v1")
 class VistaObjectNavEnv(BaseEnv):
     """
     **Task Description:**
@@ -153,8 +163,16 @@ class VistaObjectNavEnv(BaseEnv):
         self._intrinsics: torch.Tensor | None = None
         self.min_target_pixels = min_target_pixels(self.preset.width, self.preset.height)
         kwargs.setdefault("obs_mode", "rgb+depth+segmentation")
-        if kwargs.get("render_backend") is None:
-            kwargs["render_backend"] = "gpu" if torch.cuda.is_available() else "cpu"
+        cuda = sapien_cuda_available()
+        n = int(kwargs.get("num_envs", 1) or 1)
+        if n > 1 and not cuda and kwargs.get("sim_backend") in (None, "auto", "gpu", "physx_cuda"):
+            raise ValueError(
+                f"num_envs={n} needs a CUDA GPU (ManiSkill batches sub-scenes on its GPU "
+                "simulation, physx_cuda) and SAPIEN finds none here; use num_envs=1, or parallel "
+                "processes (vista-mani eval --workers N)"
+            )
+        if kwargs.get("render_backend") is None:  # SAPIEN's own view (a CPU torch build has none)
+            kwargs["render_backend"] = "gpu" if cuda else "cpu"
         kwargs.setdefault("reward_mode", "sparse")
         super().__init__(
             *args,

@@ -47,7 +47,7 @@ class R2RState:
         )
 
 
-@register_env("VistaR2R-v1", max_episode_steps=500)
+@register_env("VistaR2R-v1")
 class VistaR2REnv(VistaObjectNavEnv):
     """
     **Task Description:**
