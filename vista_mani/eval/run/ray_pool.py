@@ -147,6 +147,10 @@ def init_ray(address: str | None, n_workers: int) -> bool:
     if address is not None:
         check_ray_address(address)
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    # Ray starts its workers at nice 15 (to favour its own daemons); beside any other busy
+    # process they then get a few percent of a core: 16 oracle episodes took 5.5x the local
+    # backend's time with three busy loops on this 2-core machine. Workers here do the work.
+    os.environ.setdefault("RAY_worker_niceness", "0")
     quiet = dict(include_dashboard=False, logging_level=logging.WARNING, log_to_driver=True)
     main = threading.current_thread() is threading.main_thread()
     sigterm = signal.getsignal(signal.SIGTERM) if main else None
