@@ -15,10 +15,21 @@ OUT="${OUT:-runs/demo}"
 VM=.venv/bin/vista-mani
 $VM datasets verify
 run() {  # NAME AGENT [--agent-opt K=V ...]
-  local name="$1" agent="$2"
+  local name="$1" agent="$2" rc=0
   shift 2
-  $VM eval --env VistaObjectNav-v1 --split val --preset cow --agent "$agent" "$@" \
-    --episodes "$EPISODES" --workers "$WORKERS" --seed 0 --out "$OUT/$name" --resume
+  local args=(eval --env VistaObjectNav-v1 --split val --preset cow --agent "$agent" "$@"
+    --episodes "$EPISODES" --workers "$WORKERS" --seed 0 --out "$OUT/$name")
+  $VM "${args[@]}" --resume || rc=$?
+  if [ "$rc" -eq 2 ] && [ -f "$OUT/$name/run.json" ]; then
+    # --resume refused: the folder holds a run of other code, data or weights (run.json); keep it
+    # aside and start afresh rather than mix records
+    local old="$OUT/$name.old-$(date +%Y%m%d-%H%M%S)"
+    echo "[demo] $OUT/$name is a run of another configuration; moved to $old"
+    mv "$OUT/$name" "$old"
+    rc=0
+    $VM "${args[@]}" || rc=$?
+  fi
+  [ "$rc" -eq 0 ] || exit "$rc"
 }
 run vista vista
 run cow_learned cow --agent-opt localizer=learned
