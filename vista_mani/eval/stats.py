@@ -69,14 +69,12 @@ def wilson_ci(successes: int, n: int, alpha: float = 0.05) -> tuple[float, float
         raise ValueError(f"wilson_ci: n must be > 0, got {n}")
     if not 0 <= successes <= n:
         raise ValueError(f"wilson_ci: successes must be in [0, {n}], got {successes}")
-    z = _z(alpha)
-    p = successes / n
-    z2n = z * z / n
-    center = (p + z2n / 2.0) / (1.0 + z2n)
-    half = z / (1.0 + z2n) * math.sqrt(p * (1.0 - p) / n + z2n / (4.0 * n))
-    lo = 0.0 if successes == 0 else max(0.0, center - half)
-    hi = 1.0 if successes == n else min(1.0, center + half)
-    return float(lo), float(hi)
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(successes), int(n)).proportion_ci(1.0 - alpha, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 def is_rate(values: Sequence[float], name: str | None = None, raw: Sequence | None = None) -> bool:

@@ -230,6 +230,21 @@ def _thread_env() -> Iterator[None]:
                 os.environ[k] = v
 
 
+def over_rss_limit(
+    wid: int, pid: int | None, now_mb: float | None, limit: float | None, jobs_left: int
+) -> bool:
+    """Whether a worker that just finished an episode must be replaced before its next one
+    (``--max-worker-rss``); says so on stderr. Both backends recycle by this rule."""
+    if limit is None or now_mb is None or now_mb <= limit or not jobs_left:
+        return False
+    print(
+        f"[vista-mani] worker {wid} (pid {pid}) uses {now_mb:.0f} MiB > "
+        f"--max-worker-rss {limit:g} MiB: replaced before its next episode",
+        file=sys.stderr,
+    )
+    return True
+
+
 def note_rss(track: list[float], now_mb: float | None, peak_mb: float | None = None) -> None:
     """Update a worker's ``[start, peak, end]`` RSS in MiB (``stats["rss_mb"]``) in place; both
     backends report the same three numbers."""
@@ -427,12 +442,7 @@ def run_pool(
             _, record, now_mb, peak_mb = msg
             w.job = None
             w.note_rss(now_mb, peak_mb)
-            if limit is not None and now_mb is not None and now_mb > limit and len(sched):
-                print(
-                    f"[vista-mani] worker {w.wid} (pid {w.proc.pid}) uses {now_mb:.0f} MiB > "
-                    f"--max-worker-rss {limit:g} MiB: replaced before its next episode",
-                    file=sys.stderr,
-                )
+            if over_rss_limit(w.wid, w.proc.pid, now_mb, limit, len(sched)):
                 out["recycled"] += 1
                 retire(w, w.stop)
                 spawn()

@@ -39,6 +39,7 @@ from vista_mani.eval.run.pool import (
     MIN_START_TIMEOUT_S,
     THREAD_ENV,
     note_rss,
+    over_rss_limit,
     peak_rss_mb,
     rss_mb,
 )
@@ -296,12 +297,7 @@ def run_ray(
             s.job = None
             s.note_rss(now_mb, peak_mb)
             on_record(record)
-            if limit is not None and now_mb is not None and now_mb > limit and len(sched):
-                print(
-                    f"[vista-mani] worker {s.wid} (pid {s.pid}) uses {now_mb:.0f} MiB > "
-                    f"--max-worker-rss {limit:g} MiB: replaced before its next episode",
-                    file=sys.stderr,
-                )
+            if over_rss_limit(s.wid, s.pid, now_mb, limit, len(sched)):
                 out["recycled"] += 1
                 retire(s)
                 spawn()
