@@ -39,7 +39,13 @@ import importlib
 import os
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
+
+from vista_mani.cli_commands import (  # noqa: F401  (re-exported)
+    DATA_COMMANDS,
+    RESULTS_COMMANDS,
+    TRAIN_COMMANDS,
+    LazyCommand,
+)
 
 EXIT_FAIL = 1
 EXIT_USAGE = 2
@@ -181,116 +187,6 @@ def cmd_datasets_stats(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------- parser
-
-
-@dataclass(frozen=True)
-class LazyCommand:
-    """A ``data`` / ``train`` / ``results`` subcommand, imported only when it is the one used (so the
-    CLI stays fast): ``module`` defines ``add_arguments(parser)`` and ``run(args) -> int``."""
-
-    module: str
-    add_arguments: str
-    run: str
-    help: str
-
-
-DATA_COMMANDS: dict[str, LazyCommand] = {
-    "cooccurrence": LazyCommand(
-        "vista_mani.offline.cooccurrence",
-        "add_arguments",
-        "cli",
-        "object-furniture co-occurrence statistics of the train scenes (commonsense scorer)",
-    ),
-    "localizer": LazyCommand(
-        "vista_mani.offline.localizer_data",
-        "add_data_arguments",
-        "data_cli",
-        "render frames + masks from train/val scenes for localizer v1 (learned_text)",
-    ),
-    "semantic": LazyCommand(
-        "vista_mani.offline.semantic_data",
-        "add_data_arguments",
-        "data_cli",
-        "render agent-view frames + class labels from train/val scenes for localizer v2",
-    ),
-    "imagine": LazyCommand(
-        "vista_mani.offline.imagination_data",
-        "add_arguments",
-        "cli",
-        "render goal views + captions and the alignment filter's observations + masks",
-    ),
-}
-RESULTS_COMMANDS: dict[str, LazyCommand] = {
-    "baselines": LazyCommand(
-        "vista_mani.eval.pages.baselines",
-        "add_arguments",
-        "cli",
-        "evaluate the baselines on val ObjectNav and the Pasture splits; write docs/baselines.md",
-    ),
-    "vista": LazyCommand(
-        "vista_mani.eval.pages.vista.command",
-        "add_arguments",
-        "cli",
-        "evaluate VISTA, its ablations and the baselines on the three tasks; write docs/results.md",
-    ),
-    "localizer": LazyCommand(
-        "vista_mani.offline.localizer_measure",
-        "add_arguments",
-        "cli",
-        "IoU / precision / recall / absent-object FP of a localizer on val frames, per category,"
-        " Pasture split and distance; write docs/localizer.md",
-    ),
-    "imagination": LazyCommand(
-        "vista_mani.offline.imagination_measure",
-        "add_arguments",
-        "cli",
-        "measure the imagination model and the alignment filter on val; contact sheet",
-    ),
-}
-TRAIN_COMMANDS: dict[str, LazyCommand] = {
-    "localizer": LazyCommand(
-        "vista_mani.offline.localizer_train",
-        "add_train_arguments",
-        "train_cli",
-        "train the text-conditioned localizer v1 (`localizer=learned_text`)",
-    ),
-    "semantic": LazyCommand(
-        "vista_mani.offline.semantic_train",
-        "add_train_arguments",
-        "train_cli",
-        "train the closed-set localizer v2 (`localizer=learned`) and write its shipped weights",
-    ),
-    "imagination": LazyCommand(
-        "vista_mani.offline.diffusion_train",
-        "add_arguments",
-        "cli",
-        "train the small text-conditioned diffusion imaginer (shipped weights)",
-    ),
-    "paf": LazyCommand(
-        "vista_mani.offline.paf_train",
-        "add_arguments",
-        "cli",
-        "train the Perceptual Alignment Filter (shipped weights)",
-    ),
-    "ais": LazyCommand(
-        "vista_mani.offline.ais_calibrate",
-        "add_arguments",
-        "cli",
-        "calibrate the VISTA scheduler's thresholds on train episodes",
-    ),
-    "reasoner": LazyCommand(
-        "vista_mani.offline.reasoner_traces",
-        "add_arguments",
-        "cli",
-        "expert-labelled reasoning traces from train runs; LoRA fine-tune of the hf reasoner",
-    ),
-    "route-parser": LazyCommand(
-        "vista_mani.offline.route_parser_train",
-        "add_arguments",
-        "cli",
-        "train the learned route-instruction parser (R2R sub-instructions; shipped weights)",
-    ),
-}
 
 
 def _lazy_group(sub, name: str, help_: str, table: dict, argv: Sequence[str], fmt) -> None:
