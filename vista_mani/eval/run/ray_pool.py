@@ -43,6 +43,7 @@ from vista_mani.eval.run.pool import (
     peak_rss_mb,
     rss_mb,
 )
+from vista_mani.eval.run.ray_local import start_local_ray
 from vista_mani.eval.run.records import EpisodeRecord
 from vista_mani.eval.run.schedule import Job, SceneScheduler
 from vista_mani.eval.run.trajectory import Trajectory
@@ -157,7 +158,7 @@ def init_ray(address: str | None, n_workers: int) -> bool:
     sigterm = signal.getsignal(signal.SIGTERM) if main else None
     try:
         if address is None:
-            ray.init(address="local", num_cpus=int(n_workers), **quiet)
+            start_local_ray(n_workers, **quiet)
         else:
             ray.init(address=address, **quiet)
     except (ConnectionError, ValueError, RuntimeError) as e:
