@@ -1,5 +1,5 @@
 """VISTA on routes: dynamic mode imagines the current sub-instruction's place; the reasoner reads
-how well a frontier fits the route."""
+how many metres the route adds to a frontier."""
 
 from __future__ import annotations
 
@@ -41,8 +41,10 @@ def test_stop_room_named_in_the_instruction_wins():
 
 
 def _frontiers(route_a: float, route_b: float) -> ReasoningInput:
+    """Two frontiers 2 m away; ``route_*`` = metres the route adds to each (off its heading)."""
+
     def cand(key, route):
-        cues = (("distance_m", 2.0), ("route", route))
+        cues = (("distance_m", 2.0), ("route_cost_m", route))
         return Candidate(key, f"frontier {key}", cues)
 
     return ReasoningInput(
@@ -59,9 +61,11 @@ def _frontiers(route_a: float, route_b: float) -> ReasoningInput:
 
 def test_route_cue_changes_the_frontier_choice():
     r = RulesReasoner()
-    assert r.reason(_frontiers(1.0, 0.0)).choice == "A"
-    assert r.reason(_frontiers(0.0, 1.0)).choice == "B"
+    assert r.reason(_frontiers(0.0, 2.0)).choice == "A"
+    assert r.reason(_frontiers(2.0, 0.0)).choice == "B"
+    # weighed like distance: 2 m off the route = 2 m further away
+    assert r.w["route_cost_m"] == r.w["distance_m"]
     flat = RulesReasoner(route_weight=0.0)
     assert (
-        flat.reason(_frontiers(1.0, 0.0)).probs["A"] == flat.reason(_frontiers(0.0, 1.0)).probs["A"]
+        flat.reason(_frontiers(0.0, 2.0)).probs["A"] == flat.reason(_frontiers(2.0, 0.0)).probs["A"]
     )

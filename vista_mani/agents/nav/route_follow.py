@@ -361,12 +361,12 @@ class RouteFollower:
             n += int(np.count_nonzero(sel) >= cfg.cue_min_points)
         return n
 
-    def route_fit(self, xy: Sequence[float], agent_xy: Sequence[float]) -> float:
-        """How well a waypoint fits the current sub-instruction, in [0, 1]: 1 along the route
-        heading, 0 a right angle or more off it or back in the room the route left (the route
-        cost of :meth:`_route_cost` in units of ``direction_weight``); a cue for VISTA's reasoner."""
-        cost = self._route_cost(xy, agent_xy, self._headings(through_door=False))
-        return float(max(0.0, 1.0 - cost / max(self.config.direction_weight, 1e-9)))
+    def route_cost(self, xy: Sequence[float], agent_xy: Sequence[float]) -> float:
+        """Metres the route adds to a waypoint's travel distance for the current sub-instruction
+        (:meth:`_route_cost`: ``direction_weight`` per right angle off the route headings,
+        ``behind_penalty`` back in the room the route left): VISTA's reasoner weighs it as it
+        weighs distance, so it ranks waypoints as this follower does before its own cues."""
+        return float(self._route_cost(xy, agent_xy, self._headings(through_door=False)))
 
     def orient_action(self) -> int | None:
         """The look-around, then the initial turn (in place); None once oriented."""

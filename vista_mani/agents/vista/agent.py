@@ -525,9 +525,9 @@ class VistaPolicy(CowPolicy):
             prev = 0.0
             if self._chosen_xy is not None:
                 prev = float(np.min(np.hypot(*(f.cells_xy - np.asarray(self._chosen_xy)).T)) < 0.5)
-            # a route: how well the frontier fits the current sub-instruction (1 = along the route
-            # heading, 0 = a right angle off it or back in the room the route left)
-            route = rf.route_fit(f.centroid_xy, ctx.agent_xy) if rf is not None else 0.0
+            # a route: the metres the current sub-instruction adds to the frontier's distance
+            # (off the route heading, back in the room the route left), as the follower counts them
+            route = rf.route_cost(f.centroid_xy, ctx.agent_xy) if rf is not None else 0.0
             side = "ahead" if abs(f.bearing_deg) < 30 else "left" if f.bearing_deg > 0 else "right"
             desc = (
                 f"frontier {f.distance:.1f} m away, {side} ({f.bearing_deg:+.0f} deg), "
@@ -535,7 +535,7 @@ class VistaPolicy(CowPolicy):
                 f"commonsense {cs:+.1f}"
                 + (f", near the {self._immediate[0]}" if near_imm else "")
                 + (", current route" if prev else "")
-                + (f", fits the route {route:.2f}" if rf is not None else "")
+                + (f", {route:.1f} m off the route" if rf is not None else "")
             )
             cands.append(
                 Candidate(
@@ -549,7 +549,7 @@ class VistaPolicy(CowPolicy):
                         ("immediate", near_imm),
                         ("distance_m", f.distance),
                         ("previous", prev),
-                        ("route", route),
+                        ("route_cost_m", route),
                     ),
                 )
             )

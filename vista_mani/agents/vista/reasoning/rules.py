@@ -11,9 +11,10 @@ The three stages change decisions, not only the text:
    out of view) weigh fully. In *dynamic* mode the target is the immediate goal (the furniture the
    goal is likely near): ``immediate`` (that furniture was seen near the frontier) weighs
    ``immediate_weight`` and the alignment cues ``dynamic_alignment`` of their weight. On a route
-   the immediate goal is the current sub-instruction's place, and ``route`` (how well a frontier
-   fits the sub-instruction's heading, in [0, 1]) weighs ``route_weight`` in both modes: 0.5 =
-   the route follower's train-chosen 2 m per right angle at this reasoner's 0.25 per metre.
+   the immediate goal is the current sub-instruction's place, and ``route_cost_m`` (the metres the
+   route follower adds to a frontier's distance: 2 m per right angle off the route heading, 4 m
+   back in the room the route left) weighs ``route_weight`` per metre in both modes, by default
+   as distance does (0.25), so without other cues the reasoner ranks frontiers as the follower.
 2. **Perceptual verification** cross-checks the two goal detectors. Frontiers: attention that the
    localizer's evidence in the same direction does not corroborate counts half. Instances (goal-map
    hypotheses): the filter's support at the instance (``filter``, -1 = never in the filter's view)
@@ -58,7 +59,7 @@ class RulesReasoner(Reasoner):
         memory_weight: float = 2.0,
         commonsense_weight: float = 0.5,
         immediate_weight: float = 1.5,
-        route_weight: float = 0.5,
+        route_weight: float = 0.25,
         dynamic_alignment: float = 0.5,
         distance_weight: float = 0.25,
         consistency: float = 0.6,
@@ -76,7 +77,7 @@ class RulesReasoner(Reasoner):
             "memory": float(memory_weight),
             "commonsense": float(commonsense_weight),
             "immediate": float(immediate_weight),
-            "route": float(route_weight),
+            "route_cost_m": -float(route_weight),
             "distance_m": -float(distance_weight),
             "previous": float(consistency),
         }
