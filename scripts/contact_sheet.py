@@ -30,6 +30,7 @@ def main() -> None:
 
     import vista_mani.envs  # noqa: F401
     from vista_mani.envs.geometry import scene_geometry
+    from vista_mani.envs.observation import policy_observation
     from vista_mani.envs.scenes import splits
     from vista_mani.envs.scenes.catalog import get_scene
 
@@ -67,7 +68,7 @@ def main() -> None:
                 "shortest_path_length": 1.0,
             }
             obs, _ = env.reset(seed=0, options={"episode": ep})
-            img = np.ascontiguousarray(obs["rgb"])
+            img = np.ascontiguousarray(policy_observation(obs)["rgb"])
             label = f"{scene_id} {room.type.replace('_', ' ')}"
             cv2.rectangle(img, (0, 0), (img.shape[1], 18), (0, 0, 0), -1)
             cv2.putText(

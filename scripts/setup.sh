@@ -34,6 +34,14 @@ SRC
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libusb-1.0-0 libegl1 libgl1
 fi
 
+# headless Chromium: tests/test_html_report.py screenshots the HTML report with it
+if ! dpkg-query -W -f='${Status}' chromium 2>/dev/null | grep -q "install ok installed"; then
+  echo "[setup] installing chromium (headless screenshots of the HTML report)"
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium
+fi
+
 STAMP=".venv/.vista-mani-installed"
 HASH="$(sha256sum pyproject.toml | cut -d' ' -f1)"
 if [ ! -x .venv/bin/python ]; then

@@ -28,6 +28,7 @@ from vista_mani.agents import (
     resolve_policy,
 )
 from vista_mani.agents import registry as reg
+from vista_mani.agents.api import SENSOR_KEYS, PolicyGrantError, batch_method, granted_keys
 from vista_mani.agents.baselines import ForwardPolicy, OraclePolicy, RandomPolicy
 from vista_mani.envs import actions
 
@@ -111,7 +112,7 @@ def test_basepolicy_is_a_policy_and_seeds_rng():
     p.reset(task(seed=8))
     assert [p.act({}) for _ in range(50)] != a
     assert set(a) <= set(range(len(actions.ACTIONS)))
-    assert p.act_batch([{}, {}]) and len(p.act_batch([{}, {}])) == 2
+    assert batch_method("random", RandomPolicy) is None  # no act_batch: driven per slot by act
 
 
 # --------------------------------------------------------------------------- options
@@ -406,3 +407,70 @@ def test_oracle_follows_and_requires_privileged():
     assert p.act({"oracle_action": np.int64(4)}) == 4
     with pytest.raises(KeyError, match="privileged=True"):
         p.act({"rgb": np.zeros((2, 2, 3))})
+
+
+# --------------------------------------------------------------------------- grants and batching
+
+
+def test_granted_keys_true_tuple_and_sensors():
+    assert granted_keys("p", True) == (tuple(sorted(PRIVILEGED_KEYS)), ())
+    assert granted_keys("p", False) == ((), ())
+    assert granted_keys("p", ("target_mask", "agent_pose")) == (("agent_pose", "target_mask"), ())
+    assert granted_keys("p", False, ("last_action_success", "gps_compass")) == (
+        (),
+        ("gps_compass", "last_action_success"),
+    )
+    assert set(SENSOR_KEYS) == {"gps_compass", "last_action_success"}
+
+
+@pytest.mark.parametrize(
+    "privileged, sensors, needle",
+    [
+        (
+            ("agent_pos",),
+            (),
+            "policy p: privileged=('agent_pos',) names unknown keys ['agent_pos']",
+        ),
+        ("agent_pose", (), "policy p: privileged='agent_pose' must be a tuple of names"),
+        (False, ("gps",), "policy p: sensors=('gps',) names unknown keys ['gps']"),
+        (False, "gps_compass", "policy p: sensors='gps_compass' must be a tuple"),
+    ],
+)
+def test_granted_keys_refuse_unknown_names(privileged, sensors, needle):
+    with pytest.raises(PolicyGrantError) as e:
+        granted_keys("p", privileged, sensors)
+    assert needle in str(e.value) and "\n" not in str(e.value)
+
+
+def test_policy_grants_follow_privileged_for():
+    class Picky(BasePolicy):
+        sensors = ("gps_compass",)
+
+        @classmethod
+        def privileged_for(cls, options):
+            return ("agent_pose",) if options.get("pose") else False
+
+    assert reg.policy_grants(Picky, {"pose": 1}) == (("agent_pose",), ("gps_compass",))
+    assert reg.policy_grants(Picky, {}) == ((), ("gps_compass",))
+    assert reg.policy_is_privileged(Picky, {"pose": 1}) is True
+    assert reg.policy_grants(OraclePolicy) == (tuple(sorted(PRIVILEGED_KEYS)), ())
+
+
+def test_batch_method_is_a_classmethod_or_nothing():
+    class Batched(BasePolicy):
+        @classmethod
+        def act_batch(cls, policies, observations):
+            return [p.act(o) for p, o in zip(policies, observations, strict=True)]
+
+    class Static(Batched):
+        act_batch = staticmethod(lambda policies, observations: ["Stop"] * len(observations))
+
+    class Old(BasePolicy):
+        def act_batch(self, observations):
+            return []
+
+    assert batch_method("b", Batched).__self__ is Batched
+    assert batch_method("s", Static)([None], [{}]) == ["Stop"]
+    assert batch_method("f", ForwardPolicy) is None
+    with pytest.raises(PolicyGrantError, match="policy old: act_batch=.* must be a classmethod"):
+        batch_method("old", Old)

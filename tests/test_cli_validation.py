@@ -50,6 +50,12 @@ BAD = [
     (["--backend", "spark"], "argument --backend: invalid choice: 'spark'"),
     (["--backend", "ray", "--workers", "0"], "--workers must be >= 1 with --backend ray, got 0"),
     (["--ray-address", "10.0.0.1:6379"], "--ray-address '10.0.0.1:6379' needs --backend ray"),
+    (["--batch-size", "0"], "argument --batch-size: expected a positive integer, got 0"),
+    (["--batch-size", "two"], "argument --batch-size: expected a positive integer, got 'two'"),
+    (
+        ["--backend", "ray", "--workers", "1", "--batch-size", "2"],
+        "--batch-size 2: the ray backend",
+    ),
     (
         ["--episodes-file", "/nonexistent/h2.jsonl"],
         "--episodes-file /nonexistent/h2.jsonl: no such",

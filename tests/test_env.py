@@ -6,6 +6,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from handmade import handmade_episode, handmade_scene
 
+from vista_mani.envs.observation import policy_observation
+
 pytestmark = pytest.mark.render
 
 
@@ -31,18 +33,28 @@ def _run(env, ep, actions):
 
 def test_spaces_and_observation(env):
     assert env.unwrapped.single_action_space == gym.spaces.Discrete(6)
-    obs, info = env.reset(seed=0, options={"episode": handmade_episode()})
+    raw, info = env.reset(seed=0, options={"episode": handmade_episode()})
+    cam = raw["sensor_data"]["nav_cam"]
+    assert cam["depth"].shape == (224, 224, 1) and cam["depth"].dtype == np.int16  # ManiSkill's mm
+    assert cam["segmentation"].shape == (224, 224, 1) and cam["segmentation"].dtype == np.int16
+    assert set(raw["sensor_param"]["nav_cam"]) == {"intrinsic_cv", "extrinsic_cv", "cam2world_gl"}
+    assert set(raw["agent"]) >= {"qpos", "qvel"}
+    obs = policy_observation(raw)
     assert obs["rgb"].shape == (224, 224, 3) and obs["rgb"].dtype == np.uint8
     assert obs["depth"].shape == (224, 224) and obs["depth"].dtype == np.float32
     assert obs["intrinsics"][0, 0] == pytest.approx(112.0)  # 90 deg FOV at 224 px
     assert set(obs) >= {"segmentation", "target_mask", "agent_pose", "oracle_action"}
+    assert obs["last_action_success"] is True
+    np.testing.assert_allclose(obs["gps_compass"], [0.0, 0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(obs["agent_pose"], info["agent_pose"], atol=1e-6)
     np.testing.assert_allclose(info["agent_pose"], [1.0, 1.6, 0.0, 0.0, 0.0], atol=1e-6)
 
 
 def test_depth_matches_open3d_ray(env):
     from vista_mani.envs.geometry import SceneGeometry
 
-    obs, _ = env.reset(seed=0, options={"episode": handmade_episode(x=3.5, y=1.0, yaw=0)})
+    raw, _ = env.reset(seed=0, options={"episode": handmade_episode(x=3.5, y=1.0, yaw=0)})
+    obs = policy_observation(raw)
     # looking along +x from x = 3.5: the outer wall face is at x = 5.0 -> 1.5 m at the image centre
     assert obs["depth"][112, 112] == pytest.approx(1.5, abs=0.02)
     g = SceneGeometry(handmade_scene())
@@ -53,10 +65,13 @@ def test_depth_matches_open3d_ray(env):
 def test_blocked_move_does_not_move(env):
     # facing the dividing wall (x = 2.45) from x = 2.2: MoveAhead is blocked
     obs, info = _run(env, handmade_episode(x=2.2, y=1.0, yaw=0), [0])
-    assert not info["action_success"]
+    assert not info["action_success"] and policy_observation(obs)["last_action_success"] is False
     np.testing.assert_allclose(info["agent_pose"][:2], [2.2, 1.0], atol=1e-6)
-    _, info = _run(env, handmade_episode(x=2.2, y=1.0, yaw=0), [1, 1, 1, 0])  # face +y, then move
+    obs, info = _run(env, handmade_episode(x=2.2, y=1.0, yaw=0), [1, 1, 1, 0])  # face +y, move
     assert info["action_success"] and info["agent_pose"][1] > 1.0
+    # three 30 deg left turns from yaw 0, then 0.25 m ahead: 0.25 m left of the start, facing left
+    gps = policy_observation(obs)["gps_compass"]
+    np.testing.assert_allclose(gps, [0.0, 0.25, np.pi / 2], atol=1e-5)
 
 
 def test_rotation_and_horizon_limits(env):
@@ -99,8 +114,14 @@ def test_no_segmentation_without_privilege():
     register_scene(handmade_scene())
     e = CPUGymWrapper(gym.make("VistaObjectNav-v1", episodes=[handmade_episode()]))
     try:
-        obs, _ = e.reset(seed=0)
-        assert set(obs) == {"rgb", "depth", "intrinsics", "camera_pose", "horizon"}
+        raw, _ = e.reset(seed=0)
+        assert set(raw["sensor_data"]["nav_cam"]) == {"rgb", "depth"}
+        assert set(raw["extra"]) == {"horizon", "camera_pose", "gps_compass", "last_action_success"}
+        obs = policy_observation(raw)
+        assert set(obs) == {"rgb", "depth", "intrinsics", "camera_pose", "horizon"} | {
+            "gps_compass",
+            "last_action_success",
+        }
         # ManiSkill's TimeLimitWrapper cannot be re-created from the spec; check the env contract itself
         check_env(_NoSpec(e), skip_render_check=True)
     finally:

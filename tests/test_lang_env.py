@@ -13,6 +13,7 @@ import vista_mani.envs  # noqa: F401  (registers the environments)
 from vista_mani.envs.actions import STOP
 from vista_mani.envs.episodes.io import load_split
 from vista_mani.envs.episodes.schema import LANGOBJECTNAV
+from vista_mani.envs.observation import policy_observation
 
 
 @pytest.mark.render
@@ -23,7 +24,8 @@ def test_make_reset_step_and_description():
         u = env.unwrapped
         ep = u.current_episodes[0]
         assert u.current_descriptions == [ep["description"]]
-        assert obs["rgb"].shape[-3:] == (224, 224, 3)
+        assert obs["sensor_data"]["nav_cam"]["rgb"].shape[-3:] == (224, 224, 3)
+        assert policy_observation(obs)["rgb"].shape == (224, 224, 3)
         obs, _, term, trunc, info = env.step(1)
         assert not bool(term) and not bool(trunc)
     finally:
@@ -71,11 +73,11 @@ def test_stopping_at_the_distractor_fails():
         u = env.unwrapped
         poses = []
         for _ in range(250):
-            a = int(obs["oracle_action"][0])
+            a = policy_observation(obs)["oracle_action"]
             if a == STOP:
                 break
             obs, _, _, _, info = env.step(a)
-        assert int(obs["oracle_action"][0]) == STOP
+        assert policy_observation(obs)["oracle_action"] == STOP
         pose = u.episode_states[0].pose
         poses.append(pose)
         # same pose, the real target: not a success

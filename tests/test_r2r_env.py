@@ -14,6 +14,7 @@ from vista_mani.envs.episodes.gen import r2r as r2r_gen
 from vista_mani.envs.episodes.io import load_manifest, load_split
 from vista_mani.envs.episodes.language import routes
 from vista_mani.envs.episodes.schema import R2R_SPLITS, EpisodeError, validate_r2r_episode
+from vista_mani.envs.observation import policy_observation
 from vista_mani.envs.r2r_goal import ORACLE_GOAL_RADIUS, goal_geometry
 
 SCENE = "val_000"
@@ -125,7 +126,8 @@ def test_make_reset_step_without_arguments():
     try:
         assert env.unwrapped.split == "val_unseen" and env.unwrapped.TASK == "r2r"
         obs, info = env.reset(seed=0)
-        assert {"rgb", "depth", "intrinsics", "camera_pose", "horizon"} <= set(obs)
+        flat = policy_observation(obs)
+        assert {"rgb", "depth", "intrinsics", "camera_pose", "horizon", "gps_compass"} <= set(flat)
         for k in (
             "success",
             "stopped",
@@ -161,8 +163,10 @@ def test_stop_far_from_goal_fails(mini):
         obs, info = env.reset(seed=0, options={"episode": ep})
         d0 = float(info["distance_to_goal"])
         assert d0 == pytest.approx(ep["shortest_path_length"], abs=1e-4) and d0 >= 3.0
-        assert not bool(obs["target_mask"].any())
-        assert int(obs["oracle_action"]) != 5  # the oracle does not stop at the start
+        flat = policy_observation(obs)
+        assert flat["target_mask"].shape == (224, 224) and not flat["target_mask"].any()
+        assert flat["segmentation"].any()  # unlike the mask, the segmentation is there
+        assert flat["oracle_action"] != 5  # the oracle does not stop at the start
         _, _, term, _, info = env.step(5)
         assert bool(info["stopped"]) and bool(term)
         assert not bool(info["success"]) and bool(info["fail"])

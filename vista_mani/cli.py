@@ -124,14 +124,34 @@ def cmd_merge(args: argparse.Namespace) -> int:
     return cli(args)
 
 
+REPORT_SUFFIXES = {".md": "markdown", ".html": "html", ".htm": "html"}
+"""``vista-mani report --out`` suffix -> format."""
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from vista_mani.eval import results as R
     from vista_mani.eval.pages.report import build_report
 
+    prog = "vista-mani report"
+    fmt = REPORT_SUFFIXES.get(os.path.splitext(args.out)[1].lower()) if args.out else "markdown"
+    if fmt is None:
+        msg = f"--out {args.out!r} must end in .md (Markdown) or .html (HTML)"
+        return _error(prog, msg, EXIT_USAGE)
+    if args.gallery is not None and (fmt != "html" or args.gallery < 0):
+        msg = f"--gallery {args.gallery} needs --out FILE.html and a count >= 0"
+        return _error(prog, msg, EXIT_USAGE)
     try:
+        if fmt == "html":
+            from vista_mani.eval.pages.html_gallery import DEFAULT_GALLERY
+            from vista_mani.eval.pages.html_report import write_html_report
+
+            gallery = DEFAULT_GALLERY if args.gallery is None else args.gallery
+            out = write_html_report(args.run_dirs, args.out, title=args.title, gallery=gallery)
+            print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB)")
+            return 0
         text = build_report(args.run_dirs, title=args.title)
     except R.ResultsError as e:
-        return _error("vista-mani report", str(e), EXIT_USAGE)
+        return _error(prog, str(e), EXIT_USAGE)
     if args.out:
         R.atomic_write_text(args.out, text)
         print(f"wrote {args.out}")
@@ -287,6 +307,15 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         metavar="W",
         help="worker processes (each single-threaded, one env each); 0 = run in this process",
     )
+    e.add_argument(
+        "--batch-size",
+        type=_positive_int,
+        default=1,
+        metavar="N",
+        help="episodes each worker runs in lockstep (a policy with act_batch gets them in one "
+        "call; records are the same as with 1); with CUDA one env of N GPU sub-scenes, else N "
+        "envs; local backend only",
+    )
     e.add_argument("--out", required=True, metavar="DIR", help="run directory")
     e.add_argument("--preset", default="cow", help="frozen protocol preset: cow or challenge")
     e.add_argument(
@@ -384,9 +413,12 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
 
     r = sub.add_parser(
         "report",
-        help="compare finished runs in one Markdown report",
-        description="Build a Markdown report (overview with 95 % CIs, per category, failure "
-        "taxonomy, provenance) from the summary.json of each run directory.",
+        help="compare finished runs in one Markdown or HTML report",
+        description="Build a report (overview with 95 % CIs, paired differences, per category and "
+        "per split, failure taxonomy, provenance; nDTW / sDTW for route runs) from the "
+        "summary.json and episodes.jsonl of each run directory. --out FILE.html writes one "
+        "self-contained page that adds a gallery of top-down maps (path, start, goal, stop point, "
+        "outcome, video link).",
         formatter_class=fmt,
     )
     r.add_argument(
@@ -396,9 +428,18 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         "--out",
         default=None,
         metavar="FILE",
-        help="write the report to FILE (atomically) instead of printing it",
+        help="write the report to FILE (atomically) instead of printing Markdown: FILE.md for "
+        "Markdown, FILE.html for the HTML page",
     )
     r.add_argument("--title", default="vista-mani results", help="report title")
+    r.add_argument(
+        "--gallery",
+        type=int,
+        default=None,
+        metavar="N",
+        help="HTML only: at most N episode maps in all, shared evenly among the runs; per run the "
+        "failures first, then successes evenly spaced in episode order (default 60; 0: none)",
+    )
     r.set_defaults(func=cmd_report)
 
     a = sub.add_parser(

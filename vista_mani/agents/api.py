@@ -2,28 +2,49 @@
 
 A policy is any object with
 
-- ``privileged: bool`` (class attribute, default ``False``). A policy that needs privileged observations
-  (true pose ``agent_pose``, ``segmentation``, ``target_mask``, the shortest-path follower's
-  ``oracle_action``) must set it to ``True``. The runner then creates the environment with
-  ``privileged=True`` and every result it writes says ``"privileged": true``. A policy that does not
-  declare it never sees those keys (the runner also strips them defensively).
+- ``privileged: bool | tuple[str, ...]`` (class attribute, default ``False``): the privileged
+  observations it needs (true pose ``agent_pose``, ``segmentation``, ``target_mask``, the
+  shortest-path follower's ``oracle_action``; :data:`PRIVILEGED_KEYS`). ``True`` grants all of them,
+  a tuple only those (``("agent_pose",)``). The runner then creates the environment with
+  ``privileged=True``, every record it writes says ``"privileged": true`` and lists the granted keys
+  in ``privileged_keys``. Keys not granted are removed from the observation.
+- ``sensors: tuple[str, ...]`` (class attribute, default ``()``): the extra non-privileged sensors it
+  opts into, from :data:`SENSOR_KEYS`: ``gps_compass`` (float32 [x, y, heading_rad] relative to the
+  episode's start pose, habitat's convention: x forward, y left) and ``last_action_success`` (bool).
+  Records list them in ``sensors``. An unknown name in either attribute stops the run before it
+  starts (:func:`granted_keys`).
 - ``reset(task: TaskSpec) -> None``, called before every episode. It must reset *all* episode state,
   including the policy's own random generator (seed it from ``task.seed``), so that an episode's result
-  does not depend on which episodes the same worker ran before it (the runner reuses one policy object
-  per worker process).
+  does not depend on which episodes the same object ran before it (the runner reuses one policy object
+  per episode slot).
 - ``act(observation: dict) -> int | str``: the next action, as an index into
   :data:`vista_mani.envs.actions.ACTIONS` or as its name (``"MoveAhead"``, ``"RotateLeft"``,
   ``"RotateRight"``, ``"LookUp"``, ``"LookDown"``, ``"Stop"``). Anything else (``None``, an unknown name
   or index, a float) is an *invalid action*: the runner counts the step, sends nothing to the
   environment, records it in ``invalid_actions`` and carries on. An exception ends the episode with
   ``termination: "error"``; the evaluation goes on with the next episode.
-- optionally ``act_batch(observations: list[dict]) -> list[int | str]``, for policies that batch model
-  inference. The runner in :mod:`vista_mani.eval.run` runs one episode per worker and calls ``act``.
+- optionally the classmethod (or staticmethod) ``act_batch(policies, observations) -> list[action]``,
+  for policies that batch model inference (see *Batched driving*).
 
 The observation (numpy, unbatched) holds ``rgb`` uint8 (H, W, 3), ``depth`` float32 (H, W) metres
 (0 = nothing in range), ``intrinsics`` (3, 3), ``camera_pose`` (4, 4) camera -> body frame, ``horizon``
-(degrees, positive = looking down); privileged policies also get ``segmentation``, ``target_mask``,
-``agent_pose`` [x, y, z, yaw_deg, horizon_deg] and ``oracle_action``.
+(degrees, positive = looking down), ``instruction`` (str) on language tasks, the opted-in
+:data:`SENSOR_KEYS` and the granted :data:`PRIVILEGED_KEYS` (``segmentation`` int32 instance index + 1,
+``target_mask`` bool, ``agent_pose`` [x, y, z, yaw_deg, horizon_deg], ``oracle_action`` int).
+
+Batched driving (``vista-mani eval --batch-size N``): each worker runs N episode *slots* in lockstep,
+each slot with its own policy object built from the same factory and options, reset with
+``reset(task)`` when the slot takes its next episode, exactly as without batching; so a policy's
+per-episode state stays in its object and an existing policy needs no change. Per round the runner
+gathers the observations of the slots whose episode is running. Without ``act_batch`` each slot's
+object gets ``act(observation)``. With it, ``type(policy).act_batch(policies, observations)`` is
+called once: ``policies[i]`` is the object of the slot that ``observations[i]`` belongs to (the same
+object, in the same slot, for the whole episode) and it returns one action per observation. So
+that the objects of one worker can share one model, build the model once per process (e.g. a cache
+keyed by the options). An exception in ``act_batch`` (or a wrong number of actions) ends every
+episode of that batch with ``termination: "error"``. ``act_batch`` must give each slot the action
+``act`` would give, so that records do not depend on the batch size; ``--batch-size 1`` (the
+default) never calls it. A plain instance method ``act_batch(self, observations)`` is refused.
 
 Options: a policy takes its options as keyword arguments of its constructor. On the command line they
 arrive as strings (``--agent-opt key=value``, repeatable); :func:`coerce_options` converts each one to
@@ -68,8 +89,11 @@ from vista_mani.envs.actions import ACTIONS
 
 Action = int | str
 
-#: Observation keys only a policy with ``privileged = True`` may see.
+#: Observation keys only a privileged policy may see (``privileged = True`` or a tuple of them).
 PRIVILEGED_KEYS: tuple[str, ...] = ("segmentation", "target_mask", "agent_pose", "oracle_action")
+
+#: Non-privileged sensors a policy opts into one by one (``sensors = ("gps_compass",)``).
+SENSOR_KEYS: tuple[str, ...] = ("gps_compass", "last_action_success")
 
 #: The RoboTHOR action names in index order: the environment's own table
 #: (:data:`vista_mani.envs.actions.ACTIONS`, the one definition), under the plug-in API's name.
@@ -111,7 +135,7 @@ class TaskSpec:
 class Policy(Protocol):
     """What the runner needs from a policy (see the module docstring for the contract)."""
 
-    privileged: bool
+    privileged: bool | tuple[str, ...]
 
     def reset(self, task: TaskSpec) -> None: ...
 
@@ -119,12 +143,14 @@ class Policy(Protocol):
 
 
 class BasePolicy:
-    """Convenience base class: stores the task, gives a seeded ``self.rng`` and a default ``act_batch``.
+    """Convenience base class: stores the task and gives a seeded ``self.rng``.
 
-    Subclasses override :meth:`act` (and :meth:`reset`, calling ``super().reset(task)`` first).
+    Subclasses override :meth:`act` (and :meth:`reset`, calling ``super().reset(task)`` first); a
+    subclass that batches inference adds the classmethod ``act_batch`` (module docstring).
     """
 
-    privileged: bool = False
+    privileged: bool | tuple[str, ...] = False
+    sensors: tuple[str, ...] = ()
 
     def __init__(self, **options: Any) -> None:
         if options:
@@ -139,9 +165,53 @@ class BasePolicy:
     def act(self, observation: dict) -> Action:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def act_batch(self, observations: Sequence[dict]) -> list[Action]:
-        """One action per observation; the default calls :meth:`act` on each in turn."""
-        return [self.act(o) for o in observations]
+
+class PolicyGrantError(ValueError):
+    """A policy's ``privileged`` / ``sensors`` / ``act_batch`` declaration is not valid; the message
+    names the policy, the attribute and the value."""
+
+
+def _names(what: str, value: Any, attr: str, known: tuple[str, ...]) -> tuple[str, ...]:
+    if isinstance(value, str) or not isinstance(value, Sequence):
+        raise PolicyGrantError(
+            f"policy {what}: {attr}={value!r} must be a tuple of names from {list(known)}"
+        )
+    unknown = [v for v in value if v not in known]
+    if unknown:
+        raise PolicyGrantError(
+            f"policy {what}: {attr}={tuple(value)!r} names unknown keys {unknown}; known: "
+            f"{list(known)}"
+        )
+    return tuple(sorted(set(value)))
+
+
+def granted_keys(
+    what: str, privileged: Any, sensors: Any = ()
+) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(privileged keys, sensors) a policy's declarations grant, each sorted; ``what`` names the
+    policy in the :class:`PolicyGrantError` an unknown name or a wrong type raises."""
+    if isinstance(privileged, bool | np.bool_):
+        keys = tuple(sorted(PRIVILEGED_KEYS)) if privileged else ()
+    else:
+        keys = _names(what, privileged, "privileged", PRIVILEGED_KEYS)
+    return keys, _names(what, sensors, "sensors", SENSOR_KEYS)
+
+
+def batch_method(what: str, cls: Any) -> Any:
+    """The class's batched ``act_batch(policies, observations)``, or None when it has none.
+
+    Refuses (:class:`PolicyGrantError`) an ``act_batch`` that is a plain instance method: called on
+    the class, it would get the list of policies as ``self``."""
+    for klass in getattr(cls, "__mro__", ()):
+        if "act_batch" in vars(klass):
+            raw = vars(klass)["act_batch"]
+            if not isinstance(raw, classmethod | staticmethod):
+                raise PolicyGrantError(
+                    f"policy {what}: act_batch={raw!r} must be a classmethod act_batch(cls, "
+                    "policies, observations) (one policy object per batch slot)"
+                )
+            return cls.act_batch
+    return None
 
 
 def action_to_index(action: Any) -> int | None:

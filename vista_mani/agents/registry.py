@@ -23,7 +23,7 @@ import importlib.metadata
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from vista_mani.agents.api import coerce_options
+from vista_mani.agents.api import coerce_options, granted_keys
 
 ENTRY_POINT_GROUP = "vista_mani.agents"
 
@@ -145,17 +145,26 @@ def resolve_policy(spec: str) -> Any:
     )
 
 
-def policy_is_privileged(factory: Any, options: Mapping[str, Any] | None = None) -> bool:
-    """Whether the policy built by ``factory`` with ``options`` sees privileged observations.
+def policy_grants(
+    factory: Any, options: Mapping[str, Any] | None = None, what: str | None = None
+) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(privileged keys, sensors) the policy built by ``factory`` with ``options`` is granted, each
+    sorted (:func:`vista_mani.agents.api.granted_keys`; ``what`` names the policy in its errors).
 
-    A factory whose answer depends on its options (the frontier agent with ``localizer=gt``) defines a
-    classmethod ``privileged_for(options) -> bool``; otherwise its ``privileged`` attribute counts
-    (``False`` if it declares none).
+    A factory whose ``privileged`` depends on its options (the frontier agent with ``localizer=gt``)
+    defines a classmethod ``privileged_for(options) -> bool | tuple[str, ...]``; otherwise its
+    ``privileged`` attribute counts (``False`` if it declares none). ``sensors`` is its attribute.
     """
     fn = getattr(factory, "privileged_for", None)
-    if callable(fn):
-        return bool(fn(dict(options or {})))
-    return bool(getattr(factory, "privileged", False))
+    privileged = fn(dict(options or {})) if callable(fn) else getattr(factory, "privileged", False)
+    name = what or getattr(factory, "__name__", repr(factory))
+    return granted_keys(name, privileged, getattr(factory, "sensors", ()))
+
+
+def policy_is_privileged(factory: Any, options: Mapping[str, Any] | None = None) -> bool:
+    """Whether the policy built by ``factory`` with ``options`` sees any privileged observation
+    (:func:`policy_grants`)."""
+    return bool(policy_grants(factory, options)[0])
 
 
 def make_policy(spec: str, options: Mapping[str, Any] | None = None) -> Any:

@@ -58,6 +58,7 @@ def _read_shard(d: Path) -> tuple[dict[str, Any], list[tuple[dict, bytes]]]:
 
 def _merged_identity(runs: Sequence[tuple[Path, dict]]) -> dict[str, Any]:
     """The shards' common identity (``shard`` None); refuses any other difference."""
+    runs = [(d, {**run, "identity": rundir.upgrade_identity(run["identity"])}) for d, run in runs]
     (d0, first), *rest = runs
     keys = [k for k in rundir.IDENTITY_KEYS if k != "shard"]
     for d, run in rest:
@@ -134,7 +135,12 @@ def merge_runs(
             workers=int(first.get("workers") or 0),
             episodes_requested=first.get("episodes_requested"),
             command_line=info["command_line"],
-            extra={"episodes_selected": len(records), "merged_from": info["merged_from"]},
+            extra={
+                "episodes_selected": len(records),
+                "merged_from": info["merged_from"],
+                "privileged_keys": identity["privileged_keys"],
+                "sensors": identity["sensors"],
+            },
         )
         summary = write_run_summary(out, records, provenance, order, int(identity["seed"]))
     return MergeResult(out=out, records=records, summary=summary)

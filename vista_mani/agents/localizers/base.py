@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import importlib
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -36,6 +36,12 @@ class Localizer:
     def relevance(self, observation: dict) -> np.ndarray:
         """(H, W) float32 in [0, 1] over ``observation["rgb"]``: how much each pixel is the goal."""
         raise NotImplementedError
+
+    @classmethod
+    def prefetch(cls, localizers: Sequence[Localizer], observations: Sequence[dict]) -> None:
+        """Batched policies call this with one frame per localizer before each one's own
+        :meth:`relevance` calls, so that a model-based localizer can run one forward pass over all
+        of them (``localizers`` share this class). The default does nothing."""
 
 
 _REGISTRY: dict[str, str | type[Localizer]] = {

@@ -193,6 +193,25 @@ def load_weights(path: str | os.PathLike, device: str = "cpu") -> LoadedWeights:
     return LoadedWeights(model, thresholds, vocab, dict(blob.get("meta") or {}))
 
 
+_SHARED: dict[tuple, LoadedWeights] = {}
+
+
+def shared_weights(path: str | os.PathLike, device: str = "cpu") -> LoadedWeights:
+    """:func:`load_weights`, once per process for a given file: the policies of one worker's
+    episode slots (``eval --batch-size N``) then share one model, which
+    :meth:`SemanticLocalizer.prefetch` runs once over all their frames. Keyed by the file's path,
+    size and modification time, so a rewritten file is loaded afresh."""
+    if not os.path.isfile(path):
+        return load_weights(path, device)  # raises the LocalizerError that names the file
+    st = os.stat(path)
+    key = (str(Path(path).resolve()), st.st_size, st.st_mtime_ns, str(device))
+    if key not in _SHARED:
+        if len(_SHARED) >= 4:  # a few files at most in one process (tests build tiny ones)
+            _SHARED.pop(next(iter(_SHARED)))
+        _SHARED[key] = load_weights(path, device)
+    return _SHARED[key]
+
+
 # ----------------------------------------------------------------------------- geometry
 def pixel_points(depth: np.ndarray, intrinsics: np.ndarray, camera_pose: np.ndarray) -> np.ndarray:
     """(H, W, 3) body-frame points (x forward, y left, z up from the floor) of every pixel; NaN where
@@ -232,7 +251,7 @@ class SemanticLocalizer(Localizer):
         device: str = "cpu",
     ) -> None:
         path = Path(weights) if weights else default_weights_path()
-        loaded = load_weights(path, device)
+        loaded = shared_weights(path, device)
         self.weights_path = str(path)
         self.model = loaded.model
         self.meta = loaded.meta
@@ -279,6 +298,28 @@ class SemanticLocalizer(Localizer):
             probs = torch.softmax(self.model(x)[0], dim=0)
         self._cache = (rgb, probs)
         return probs
+
+    @classmethod
+    def prefetch(cls, localizers: Sequence[Localizer], observations: Sequence[dict]) -> None:
+        """One forward pass over the frames of all ``localizers`` that share a model (and frame
+        size); each keeps its frame's probabilities as :meth:`probabilities` would. A batched pass
+        equals the one-by-one passes up to float rounding (about 1e-7 on the probabilities)."""
+        groups: dict[tuple, list[tuple[SemanticLocalizer, np.ndarray]]] = {}
+        for loc, obs in zip(localizers, observations, strict=True):
+            if not isinstance(loc, SemanticLocalizer) or loc.goal_class is None:
+                continue
+            rgb = loc._rgb(obs)
+            if loc._cache is not None and loc._cache[0] is rgb:
+                continue
+            key = (id(loc.model), str(loc.device), rgb.shape)
+            groups.setdefault(key, []).append((loc, rgb))
+        for members in groups.values():
+            first = members[0][0]
+            with torch.inference_mode():
+                x = resize_rgb(np.stack([rgb for _, rgb in members]), first.image_size)
+                probs = torch.softmax(first.model(x.to(first.device)), dim=1)
+            for (loc, rgb), p in zip(members, probs, strict=True):
+                loc._cache = (rgb, p)
 
     def class_maps(self, rgb: np.ndarray, class_ids: Sequence[int]) -> np.ndarray:
         """(len(class_ids), H, W) probabilities at the frame's resolution."""

@@ -44,6 +44,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -309,6 +310,18 @@ class CowPolicy(BasePolicy):
         return None if self.route_follower is None else self.route_follower.state()
 
     # --------------------------------------------------------------------- step
+    @classmethod
+    def act_batch(cls, policies: Sequence[CowPolicy], observations: Sequence[dict]) -> list[int]:
+        """The batched path (``eval --batch-size N``): one localizer forward pass over the slots'
+        frames (:meth:`Localizer.prefetch`, per localizer class), then each slot's own mapping and
+        decision, as :meth:`act` takes them."""
+        by_class: dict[type, list[int]] = {}
+        for i, p in enumerate(policies):
+            by_class.setdefault(type(p.localizer), []).append(i)
+        for loc_cls, idx in by_class.items():
+            loc_cls.prefetch([policies[i].localizer for i in idx], [observations[i] for i in idx])
+        return [p.act(o) for p, o in zip(policies, observations, strict=True)]
+
     def act(self, observation: dict) -> int:
         action = self._decide(observation)
         self._last_action = action

@@ -42,8 +42,8 @@ class VistaLangObjectNavEnv(VistaObjectNavEnv):
             parse_lang_split(split)  # clear error for a wrong split name
         super().__init__(*args, split=split, **kwargs)
 
-    def _episodes_for_reset(self, seed, options: dict) -> list[dict]:
-        eps = super()._episodes_for_reset(seed, options)
+    def _episodes_for_reset(self, seed, options: dict, *args, **kwargs) -> list[dict]:
+        eps = super()._episodes_for_reset(seed, options, *args, **kwargs)
         for e in eps:
             if not isinstance(e.get("description"), str) or not e["description"].strip():
                 raise DescriptionError(f"episode {e.get('id')!r}: field 'description' is missing")

@@ -11,13 +11,16 @@ import sapien
 import torch
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils.common import to_numpy as common_np
 from mani_skill.utils.registration import register_env
 
+from vista_mani.envs import conventions as conv
 from vista_mani.envs.actions import ACTIONS, MOVE_AHEAD, STOP, AgentPose, action_index
 from vista_mani.envs.camera_agent import CAMERA_LINK, JOINTS, VistaCameraAgent
 from vista_mani.envs.episodes.io import EpisodeSet, load_split
 from vista_mani.envs.episodes.schema import OBJECTNAV, start_pose, validate_episode
 from vista_mani.envs.geometry import SceneGeometry, goal_field, min_target_pixels, scene_geometry
+from vista_mani.envs.observation import DEPTH_SCALE, NAV_CAMERA, gps_compass
 from vista_mani.envs.oracle import FollowerGoal, ShortestPathFollower, follower_goal
 from vista_mani.envs.presets import Preset, get_preset
 from vista_mani.envs.scene_builder import build_scene_actors
@@ -49,7 +52,7 @@ class ObjectNavState:
         self.scene = scene
         self.geom = geom
         self.target_index = scene.instance_index(episode["target_instance_id"])
-        self.pose = start_pose(episode, preset.initial_horizon)
+        self.pose = self.start = start_pose(episode, preset.initial_horizon)
         self.stopped = False
         self.action_success = True
         self.goal_field = goal_field(geom, self.target_index, preset.success_distance)
@@ -72,6 +75,11 @@ class ObjectNavState:
         return self._follower_goal
 
 
+def _fresh(d: dict) -> dict:
+    """A copy of a nested dict of tensors that shares no tensor with ``d``."""
+    return {k: _fresh(v) if isinstance(v, dict) else v.clone() for k, v in d.items()}
+
+
 def sapien_cuda_available() -> bool:
     """Whether SAPIEN finds a CUDA device (for GPU simulation and rendering), whatever torch's
     build: a CPU-only torch on a GPU machine must not force the lavapipe CPU renderer."""
@@ -90,14 +98,31 @@ class VistaObjectNavEnv(BaseEnv):
     RoboTHOR categories) in a procedurally generated 1-4 room apartment and issue Stop next to it. Actions
     are RoboTHOR's: MoveAhead 0.25 m, RotateLeft/RotateRight 30 deg, LookUp/LookDown 30 deg (horizon in
     [-30, 60]), Stop. Motion is exact (teleport); a blocked MoveAhead does not move the agent and sets
-    ``info["action_success"] = False``. Observations: RGB (uint8), depth (float32 metres), camera
-    intrinsics and the camera-to-body pose; ``privileged=True`` adds instance segmentation, the target
-    mask, the true pose and the shortest-path follower's action.
+    ``info["action_success"] = False``.
+
+    **Observations** (ManiSkill's layout, batched tensors with a leading ``num_envs`` dimension;
+    :func:`vista_mani.envs.observation.policy_observation` turns them into the flat dict policies
+    see): ``sensor_data/nav_cam``: ``rgb`` uint8 (N, H, W, 3), ``depth`` int16 (N, H, W, 1)
+    millimetres (0 = nothing in range); ``sensor_param/nav_cam``: ``intrinsic_cv``,
+    ``extrinsic_cv``, ``cam2world_gl``; ``agent``: ``qpos`` / ``qvel`` of the camera agent's joints
+    (x, y, yaw, tilt: the true pose, as ManiSkill's proprioception always is); ``extra``:
+    ``horizon`` float32 (N,) degrees (+ = down), ``camera_pose`` float32 (N, 16) the row-major 4x4
+    camera (OpenCV) -> body transform, ``gps_compass`` float32 (N, 3) [x, y, heading_rad] relative
+    to the start pose in its frame (x forward, y left; habitat's sensor), ``last_action_success``
+    bool (N,). ``privileged=True`` adds ``sensor_data/nav_cam/segmentation`` int16 (N, H, W, 1)
+    (instance index + 1, 0 = background; not SAPIEN's actor ids) and ``target_mask`` bool
+    (N, H, W, 1), and ``extra/agent_pose`` float32 (N, 5) [x, y, z, yaw_deg, horizon_deg] and
+    ``extra/oracle_action`` int64 (N,) (the shortest-path follower's action). Strings are no
+    tensors: the goal is in :attr:`current_episodes` (``object_type``; the language tasks add
+    ``current_descriptions`` / ``current_instructions``). ``render_mode="rgb_array"`` shows a
+    top-down view around the agent (:mod:`vista_mani.envs.conventions`).
 
     **Randomizations:**
     The episode (scene, target instance, start position on the 0.25 m lattice and yaw) comes from the
     episode data set of ``split``; ``reset(options={"episode": ep})`` plays a given episode, otherwise one
     is drawn from the split by the reset seed. The scene is rebuilt (reconfigured) only when it changes.
+    A partial reset (``options["env_idx"]``, batched GPU envs) resets only the named sub-envs, each in
+    the apartment it has (ManiSkill cannot rebuild one sub-scene).
 
     **Success Conditions:**
     The agent issued Stop, the horizontal distance from its vertical axis to the target's surface is
@@ -114,7 +139,7 @@ class VistaObjectNavEnv(BaseEnv):
     TASK = OBJECTNAV
     STATE_CLASS = ObjectNavState
     """Per-episode bookkeeping (goal fields, pose); task subclasses swap in their own."""
-    CAMERA_UID = "nav_cam"
+    CAMERA_UID = NAV_CAMERA
     CAMERA_NEAR = 0.05
     CAMERA_FAR = 20.0
     AMBIENT_LIGHT = (0.45, 0.45, 0.45)
@@ -155,7 +180,8 @@ class VistaObjectNavEnv(BaseEnv):
             if episodes is None
             else EpisodeSet(split, self.TASK, list(episodes), "custom", "<kwargs>")
         )
-        self._pending: list[dict] | None = None
+        self._pending: dict[int, dict] | None = None
+        """The episodes the running reset gives, by sub-env index."""
         self._loaded_scene_ids: list[str] | None = None
         self._states: list[ObjectNavState] = []
         self._frame: dict[str, torch.Tensor] | None = None
@@ -209,7 +235,28 @@ class VistaObjectNavEnv(BaseEnv):
 
     @property
     def _default_human_render_camera_configs(self):
-        return []
+        return CameraConfig(
+            conv.RENDER_CAMERA_UID,
+            pose=sapien.Pose(conv.render_camera_matrix()),
+            width=conv.RENDER_SIZE,
+            height=conv.RENDER_SIZE,
+            fov=conv.render_camera_fov(),
+            near=conv.RENDER_HEIGHT - conv.RENDER_CLIP_Z,
+            far=conv.RENDER_HEIGHT + 1.0,
+            mount=self.agent.robot.links_map["y_link"],
+            shader_pack="minimal",
+        )
+
+    def render_rgb_array(self, camera_name: str | None = None):
+        """The human render camera's top-down view, the agent drawn as a heading triangle."""
+        img = super().render_rgb_array(camera_name)
+        if img is None or camera_name not in (None, conv.RENDER_CAMERA_UID):
+            return img
+        if len(self._human_render_cameras) != 1:  # several views tiled: no single centre
+            return img
+        yaws = [s.pose.yaw for s in self._states]
+        out = conv.draw_agent_marker(common_np(img), yaws)
+        return torch.as_tensor(out, device=img.device) if isinstance(img, torch.Tensor) else out
 
     # ------------------------------------------------------------ episodes
     @property
@@ -218,23 +265,23 @@ class VistaObjectNavEnv(BaseEnv):
             self._episode_set = load_split(self.split, task=self.TASK)
         return self._episode_set
 
-    def _episodes_for_reset(self, seed, options: dict) -> list[dict]:
+    def _episodes_for_reset(
+        self, seed, options: dict, env_idx: list[int] | None = None, keep_scenes: bool = False
+    ) -> list[dict]:
+        """One episode per sub-env of ``env_idx`` (all by default): ``options["episode"]`` or drawn
+        by the seed; ``keep_scenes`` (a partial reset) draws each in its sub-env's loaded scene."""
+        idx = list(range(self.num_envs)) if env_idx is None else env_idx
         ep = options.get("episode")
         if ep is not None:
             eps = list(ep) if isinstance(ep, (list, tuple)) else [ep]
         else:
-            seeds = list(seed) if np.iterable(seed) else [seed] * self.num_envs
-            eps = []
-            for i, env_seed in enumerate(seeds[: self.num_envs]):
-                rng = np.random.default_rng(
-                    None if env_seed is None else int(env_seed) + self.PARALLEL_SEED_STRIDE * i
-                )
-                eps.append(
-                    self.episode_set.episodes[int(rng.integers(len(self.episode_set.episodes)))]
-                )
-        if len(eps) != self.num_envs:
+            scenes = [self._loaded_scene_ids[i] for i in idx] if keep_scenes else None
+            eps = conv.draw_episodes(
+                self.episode_set.episodes, seed, idx, self.PARALLEL_SEED_STRIDE, scenes
+            )
+        if len(eps) != len(idx):
             raise ValueError(
-                f"reset: options['episode'] has {len(eps)} episodes for {self.num_envs} envs"
+                f"reset: options['episode'] has {len(eps)} episodes for {len(idx)} envs"
             )
         for e in eps:
             validate_episode(e)
@@ -242,9 +289,15 @@ class VistaObjectNavEnv(BaseEnv):
 
     def reset(self, seed=None, options=None):
         options = dict(options or {})
-        self._pending = self._episodes_for_reset(seed, options)
-        scene_ids = [e["scene"] for e in self._pending]
-        if scene_ids != self._loaded_scene_ids:
+        idx = conv.reset_indices(options.get("env_idx"), self.num_envs)
+        partial = sorted(idx) != list(range(self.num_envs))
+        eps = self._episodes_for_reset(seed, options, idx, keep_scenes=partial)
+        if partial:
+            conv.check_partial_scenes(eps, idx, self._loaded_scene_ids)
+        self._pending = dict(zip(idx, eps, strict=True))
+        if not partial and [self._pending[i]["scene"] for i in range(self.num_envs)] != (
+            self._loaded_scene_ids
+        ):
             options["reconfigure"] = True
         options.pop("episode", None)
         if seed is not None and not np.iterable(seed):
@@ -256,13 +309,19 @@ class VistaObjectNavEnv(BaseEnv):
     def _load_agent(self, options: dict):
         super()._load_agent(options, sapien.Pose())
 
+    def _construction_episodes(self) -> dict[int, dict]:
+        """``BaseEnv.__init__`` resets before our ``reset()`` ran: a fixed draw (deterministic)."""
+        return dict(enumerate(self._episodes_for_reset(self.CONSTRUCTION_SEED, {})))
+
     def _load_scene(self, options: dict):
-        if self._pending is None:  # BaseEnv.__init__ resets before our reset() ran
-            self._pending = self._episodes_for_reset(self.CONSTRUCTION_SEED, {})
-        self._scenes = [get_scene(e["scene"]) for e in self._pending]
+        if self._pending is None:
+            self._pending = self._construction_episodes()
+        eps = [self._pending[i] for i in range(self.num_envs)]  # a reconfigure resets all
+        self._scenes = [get_scene(e["scene"]) for e in eps]
         self._seg_luts = build_scene_actors(self.scene, self._scenes)
         self._intrinsics = None
-        self._loaded_scene_ids = [e["scene"] for e in self._pending]
+        self._loaded_scene_ids = [e["scene"] for e in eps]
+        self._states, self._followers = [], []
 
     def _load_lighting(self, options: dict):
         self.scene.set_ambient_light(list(self.AMBIENT_LIGHT))
@@ -270,27 +329,30 @@ class VistaObjectNavEnv(BaseEnv):
             self.scene.add_directional_light(list(direction), list(color))
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        """New episodes for the sub-envs of ``env_idx`` only; the others keep theirs."""
         if self._pending is None:
-            self._pending = self._episodes_for_reset(self.CONSTRUCTION_SEED, {})
-        states = []
-        for i, ep in enumerate(self._pending):
+            self._pending = self._construction_episodes()
+        idx = conv.reset_indices(env_idx, self.num_envs)
+        if len(self._states) != self.num_envs and sorted(idx) != list(range(self.num_envs)):
+            raise RuntimeError(f"reset: partial reset {idx} of envs that never had episodes")
+        states, followers = [], []
+        for i in idx:
             scene = self._scenes[i]
             geom = scene_geometry(
                 scene.to_json(), self.preset.agent_radius, self.preset.camera_height
             )
-            states.append(self.STATE_CLASS(ep, scene, geom, self.preset))
-        self._states = states
-        self._followers = [
-            ShortestPathFollower(
-                s.geom,
+            states.append(self.STATE_CLASS(self._pending[i], scene, geom, self.preset))
+            fol = ShortestPathFollower(
+                geom,
                 step_size=self.preset.step_size,
                 rotate_deg=self.preset.rotate_deg,
                 look_deg=self.preset.look_deg,
             )
-            for s in states
-        ]
-        for f in self._followers:
-            f.reset()
+            fol.reset()
+            followers.append(fol)
+        n = self.num_envs
+        self._states = conv.replace_at(self._states or [None] * n, idx, states)
+        self._followers = conv.replace_at(self._followers or [None] * n, idx, followers)
         self._teleport()
         self._pending = None
 
@@ -304,6 +366,7 @@ class VistaObjectNavEnv(BaseEnv):
             dtype=torch.float32,
             device=self.device,
         )
+        self._frame = None  # rendered before the move
         self.agent.robot.set_qpos(q)
         if not self.discrete:  # the continuous controller must not pull the mast back
             self.agent.robot.set_qvel(torch.zeros_like(q))
@@ -352,12 +415,10 @@ class VistaObjectNavEnv(BaseEnv):
         return obs, reward, terminated, truncated, info
 
     # ---------------------------------------------------------------- evaluate
-    def render_frame(self) -> dict[str, torch.Tensor]:
-        """The camera's frame now, per parallel env: ``rgb``, ``depth`` (m), ``segmentation``
-        (instance index + 1, 0 = background) and ``intrinsics``."""
+    def _render(self) -> dict[str, torch.Tensor]:
+        """The nav camera's raw frame now: ``rgb``, ``depth`` (int16 mm, (N, H, W, 1)) and
+        ``segmentation`` (N, H, W) int32 instance index + 1 (0 = background)."""
         data = self._get_obs_sensor_data()[self.CAMERA_UID]
-        if self._intrinsics is None:  # fixed per reconfiguration
-            self._intrinsics = self.get_sensor_params()[self.CAMERA_UID]["intrinsic_cv"].float()
         seg_raw = data["segmentation"][..., 0].long()
         if len(self._seg_luts) == 1:
             lut = self._seg_luts[0]
@@ -366,15 +427,23 @@ class VistaObjectNavEnv(BaseEnv):
             seg = torch.stack(
                 [lut[seg_raw[i].clamp(0, len(lut) - 1)] for i, lut in enumerate(self._seg_luts)]
             )
+        return {"rgb": data["rgb"], "depth": data["depth"], "segmentation": seg.int()}
+
+    def render_frame(self) -> dict[str, torch.Tensor]:
+        """The camera's frame now, per parallel env: ``rgb``, ``depth`` (m), ``segmentation``
+        (instance index + 1, 0 = background) and ``intrinsics``."""
+        f = self._render()
+        if self._intrinsics is None:  # fixed per reconfiguration
+            self._intrinsics = self.get_sensor_params()[self.CAMERA_UID]["intrinsic_cv"].float()
         return {
-            "rgb": data["rgb"],
-            "depth": data["depth"][..., 0].float() / 1000.0,
-            "segmentation": seg.int(),
+            "rgb": f["rgb"],
+            "depth": f["depth"][..., 0].float() / DEPTH_SCALE,
+            "segmentation": f["segmentation"],
             "intrinsics": self._intrinsics,
         }
 
     def evaluate(self) -> dict[str, Any]:
-        self._frame = self.render_frame()
+        self._frame = self._render()
         out = {k: [] for k in INFO_KEYS}
         for i, s in enumerate(self._states):
             pixels = int((self._frame["segmentation"][i] == s.target_index + 1).sum().item())
@@ -416,32 +485,49 @@ class VistaObjectNavEnv(BaseEnv):
         m[:3, 3] = (0.0, 0.0, self.preset.camera_height)
         return m
 
-    def get_obs(self, info: dict | None = None, unflattened: bool = False):
-        if info is None:
-            info = self.get_info()
-        f = self._frame
-        dev = self.device
-        obs = {  # fresh tensors every call: callers keep what they are given (gymnasium's contract)
-            "rgb": f["rgb"].clone(),
-            "depth": f["depth"].clone(),
-            "intrinsics": f["intrinsics"].clone(),
+    def _get_obs_extra(self, info: dict) -> dict[str, torch.Tensor]:
+        """``extra``: horizon, camera pose, GPS + compass, last action's success; privileged: the
+        true pose and the follower's action. Each (N,) or (N, d), so ManiSkill can flatten it."""
+        dev, st = self.device, self._states
+        extra = {
+            "horizon": torch.tensor([s.pose.horizon for s in st], dtype=torch.float32, device=dev),
             "camera_pose": torch.tensor(
-                np.stack([self.camera_to_body(s.pose.horizon) for s in self._states]), device=dev
+                np.stack([self.camera_to_body(s.pose.horizon).reshape(16) for s in st]), device=dev
             ),
-            "horizon": torch.tensor(
-                [s.pose.horizon for s in self._states], dtype=torch.float32, device=dev
+            "gps_compass": torch.tensor(
+                np.stack([gps_compass(s.start, s.pose) for s in st]), device=dev
             ),
+            "last_action_success": torch.tensor([bool(s.action_success) for s in st], device=dev),
         }
         if self.privileged:
-            seg = f["segmentation"]
-            tgt = torch.tensor([s.target_index + 1 for s in self._states], device=dev)
-            obs["segmentation"] = seg.clone()
-            obs["target_mask"] = seg == tgt[:, None, None]
-            obs["agent_pose"] = info["agent_pose"].clone()
-            obs["oracle_action"] = torch.tensor(
+            extra["agent_pose"] = info["agent_pose"].clone()
+            extra["oracle_action"] = torch.tensor(
                 self.oracle_actions(info), dtype=torch.int64, device=dev
             )
-        return obs
+        return extra
+
+    def _target_mask(self, seg: torch.Tensor) -> torch.Tensor:
+        """(N, H, W) bool: the pixels of each sub-env's target instance."""
+        tgt = torch.tensor([s.target_index + 1 for s in self._states], device=seg.device)
+        return seg == tgt[:, None, None]
+
+    def _get_obs_with_sensor_data(self, info: dict, apply_texture_transforms: bool = True) -> dict:
+        """ManiSkill's layout, the camera data from the frame :meth:`evaluate` rendered (fresh
+        tensors every call: callers keep what they are given, gymnasium's contract)."""
+        if self._frame is None:  # moved since (teleport): render now
+            self._frame = self._render()
+        f = self._frame
+        cam = {"rgb": f["rgb"].clone(), "depth": f["depth"].clone()}
+        if self.privileged:
+            seg = f["segmentation"]
+            cam["segmentation"] = seg.to(torch.int16)[..., None]
+            cam["target_mask"] = self._target_mask(seg)[..., None]
+        return {
+            "agent": _fresh(self._get_obs_agent()),  # ManiSkill caches some of these tensors
+            "extra": self._get_obs_extra(info),
+            "sensor_param": _fresh(self.get_sensor_params()),
+            "sensor_data": {self.CAMERA_UID: cam},
+        }
 
     def oracle_actions(self, info: dict) -> list[int]:
         """The shortest-path follower's next action per env (privileged)."""

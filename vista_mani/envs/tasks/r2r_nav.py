@@ -32,7 +32,7 @@ class R2RState:
         self.episode = episode
         self.scene = scene
         self.geom = geom
-        self.pose = start_pose(episode, preset.initial_horizon)
+        self.pose = self.start = start_pose(episode, preset.initial_horizon)
         self.stopped = False
         self.action_success = True
         self.goal = goal_geometry(geom, episode)
@@ -85,14 +85,14 @@ class VistaR2REnv(VistaObjectNavEnv):
     def __init__(self, *args, split: str = "val_unseen", **kwargs):
         super().__init__(*args, split=split, **kwargs)
 
-    def _episodes_for_reset(self, seed, options: dict) -> list[dict]:
-        eps = super()._episodes_for_reset(seed, options)
+    def _episodes_for_reset(self, seed, options: dict, *args, **kwargs) -> list[dict]:
+        eps = super()._episodes_for_reset(seed, options, *args, **kwargs)
         for e in eps:
             validate_r2r_episode(e)
         return eps
 
     def evaluate(self) -> dict[str, Any]:
-        self._frame = self.render_frame()
+        self._frame = self._render()
         out: dict[str, list] = {k: [] for k in INFO_KEYS}
         for s in self._states:
             distance = s.distance_to_goal()
@@ -109,11 +109,8 @@ class VistaR2REnv(VistaObjectNavEnv):
             out["agent_pose"].append(s.pose.as_list())
         return self._info_tensors(out)
 
-    def get_obs(self, info: dict | None = None, unflattened: bool = False):
-        obs = super().get_obs(info, unflattened)
-        if self.privileged:
-            obs["target_mask"] = torch.zeros_like(obs["target_mask"])
-        return obs
+    def _target_mask(self, seg: torch.Tensor) -> torch.Tensor:
+        return torch.zeros_like(seg, dtype=torch.bool)  # no target object
 
     def oracle_actions(self, info: dict) -> list[int]:
         """The reference-path follower's next action per env (privileged)."""

@@ -22,7 +22,9 @@ How a run goes:
    a scene change rebuilds the scene). ``workers=0`` runs everything in the calling process
    (debugging, tests; no isolation). ``--shard I/N`` runs every N-th episode; ``vista-mani merge``
    joins shards (:mod:`vista_mani.eval.merge`). ``--episodes-file`` runs a user's own episodes,
-   validated first (:mod:`.episode_file`).
+   validated first (:mod:`.episode_file`). ``--batch-size N`` runs N episode slots per worker in
+   lockstep (:mod:`.batch`: a policy with ``act_batch`` gets their observations in one call); the
+   records are those of ``--batch-size 1``.
 3. The per-episode seed is :func:`episode_seed` (a hash of the base seed and the episode id): it
    seeds the environment's reset and the policy (``TaskSpec.seed``), so a record depends neither on
    the worker count nor on the order in which episodes ran.
@@ -50,6 +52,9 @@ of a registered ManiSkill env, else ``"objectnav"``). Each episode is scored by 
 rules with nDTW / SDTW, which its records and summaries add). When an episode has an ``instruction``
 (or ``description``), the policy gets it in ``TaskSpec.instruction`` and as
 ``observation["instruction"]`` at every step.
+
+Each record names the observation keys the policy was granted (``privileged_keys``, ``sensors``:
+:mod:`vista_mani.agents.api`); records of schema 1.0, without them, still load (:mod:`.records`).
 """
 
 from vista_mani.eval.run.config import (

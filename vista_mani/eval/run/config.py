@@ -13,11 +13,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vista_mani.agents.api import PolicyOptionError
+from vista_mani.agents.api import (
+    PRIVILEGED_KEYS,
+    PolicyGrantError,
+    PolicyOptionError,
+    batch_method,
+    granted_keys,
+)
 from vista_mani.agents.registry import (
     UnknownPolicyError,
     coerce_options,
-    policy_is_privileged,
+    policy_grants,
     resolve_policy,
 )
 from vista_mani.eval import results as R
@@ -80,6 +86,8 @@ class EvalConfig:
     """With ``resume``: continue even when the run directory's provenance differs (recorded)."""
     retry_errors: bool = False
     """With ``resume``: run again the episodes whose record is an error."""
+    batch_size: int = 1
+    """Episode slots each worker runs in lockstep (:mod:`.batch`); 1 runs one episode at a time."""
 
 
 def parse_positive(text: str) -> float:
@@ -132,6 +140,7 @@ class WorkerSetup:
     max_steps: int
     success_distance: float
     privileged: bool
+    """Whether any privileged key is granted (the env is made with ``privileged=True``)."""
     width: int | None
     height: int | None
     agent: str
@@ -150,6 +159,18 @@ class WorkerSetup:
     """Episodes the env is built with (``episodes=`` of the Vista envs) when the run's episodes do not
     come from the packaged data sets (``--dataset-root``, ``--episodes-file``), so that building the
     env never reads a packaged split; the run's first episode is enough (resets get theirs)."""
+    privileged_keys: tuple[str, ...] = ()
+    """The privileged observation keys the policy sees (sorted; all of them for ``True``)."""
+    sensors: tuple[str, ...] = ()
+    """The non-privileged sensors it opted into (sorted)."""
+    batch_size: int = 1
+    """Episode slots per worker (``--batch-size``)."""
+
+    def __post_init__(self) -> None:
+        # a setup built the version 1 way (privileged=True, no keys) grants every key, as then
+        if self.privileged and not self.privileged_keys:
+            self.privileged_keys = tuple(sorted(PRIVILEGED_KEYS))
+        self.privileged = bool(self.privileged_keys)
 
     def record_identity(self, ep: dict, index: int, seed: int) -> dict[str, Any]:
         """The record fields that do not depend on how the episode went (EpisodeRecord keywords)."""
@@ -166,6 +187,8 @@ class WorkerSetup:
             "agent": self.agent,
             "agent_options": dict(self.agent_options),
             "privileged": bool(self.privileged),
+            "privileged_keys": list(self.privileged_keys),
+            "sensors": list(self.sensors),
             "seed_base": int(self.base_seed),
             "seed": int(seed),
             "target_category": ep.get("object_type"),
@@ -338,6 +361,14 @@ def _check_run_options(config: EvalConfig) -> None:
         raise EvalConfigError(
             f"--workers must be >= 1 with --backend ray, got {config.workers} (one actor each)"
         )
+    b = config.batch_size
+    if isinstance(b, bool) or not isinstance(b, int) or b < 1:
+        raise EvalConfigError(f"--batch-size must be an integer >= 1, got {b!r}")
+    if config.backend == "ray" and b > 1:
+        raise EvalConfigError(
+            f"--batch-size {b}: the ray backend runs one episode per actor; use --backend local "
+            "(or more --workers)"
+        )
     if config.ray_address is not None and config.backend != "ray":
         raise EvalConfigError(
             f"--ray-address {config.ray_address!r} needs --backend ray (got {config.backend!r})"
@@ -377,39 +408,65 @@ def _check_out(out: Path) -> None:
             break
 
 
-def _check_policy(spec: str, factory: Any, options: dict[str, Any]) -> bool:
-    """Whether the policy is privileged, after checking every option value in this process: the
-    factory's ``validate_options(options)`` classmethod when it has one, otherwise by building the
-    policy once (and dropping it), so that a bad value stops the run before any worker starts."""
-    what = f"--agent {spec}" + (f" --agent-opt {R.to_jsonable(options)}" if options else "")
+def _grants(spec: str, factory: Any, options: dict[str, Any]) -> tuple[tuple, tuple]:
+    """(privileged keys, sensors) of the policy; an invalid declaration is the user's input error."""
     try:
-        privileged = policy_is_privileged(factory, options)
+        return policy_grants(factory, options, spec)
+    except PolicyGrantError as e:
+        raise EvalConfigError(f"--agent {spec}: {one_line(e)}") from None
     except Exception as e:
         raise EvalConfigError(f"--agent-opt ({spec}): {one_line(e)}") from None
+
+
+def check_instance(spec: str, policy: Any, grants: tuple[tuple, tuple]) -> str | None:
+    """What is wrong with a built policy object (None: nothing): no ``reset`` / ``act``, an
+    ``act_batch`` that is an instance method, or grants other than its class/factory declared."""
+    for meth in ("reset", "act"):
+        if not callable(getattr(policy, meth, None)):
+            return f"--agent {spec}: the policy it builds has no {meth}() method"
+    try:
+        batch_method(spec, type(policy))
+        privileged = getattr(policy, "privileged", False)
+        mine = granted_keys(spec, privileged, getattr(policy, "sensors", ()))
+    except PolicyGrantError as e:
+        return f"--agent {spec}: {one_line(e)}"
+    if mine != grants:
+        return (
+            f"--agent {spec}: the policy instance grants privileged={list(mine[0])} "
+            f"sensors={list(mine[1])}, its class/factory privileged={list(grants[0])} "
+            f"sensors={list(grants[1])}; declare them on the class"
+        )
+    return None
+
+
+def _check_policy(spec: str, factory: Any, options: dict[str, Any]) -> tuple[tuple, tuple]:
+    """(privileged keys, sensors) of the policy, after checking every option value in this process:
+    the factory's ``validate_options(options)`` classmethod when it has one, otherwise by building
+    the policy once (and dropping it), so that a bad value stops the run before any worker starts."""
+    what = f"--agent {spec}" + (f" --agent-opt {R.to_jsonable(options)}" if options else "")
+    grants = _grants(spec, factory, options)
+    try:
+        batch_method(spec, factory)
+    except PolicyGrantError as e:
+        raise EvalConfigError(f"--agent {spec}: {one_line(e)}") from None
     validate = getattr(factory, "validate_options", None)
     try:
         if callable(validate):
             validate(dict(options))
-            return privileged
+            return grants
         policy = factory(**options)
     except Exception as e:
         raise EvalConfigError(f"{what}: {type(e).__name__}: {one_line(e)}") from None
-    for meth in ("reset", "act"):
-        if not callable(getattr(policy, meth, None)):
-            raise EvalConfigError(f"--agent {spec}: the policy it builds has no {meth}() method")
-    declared = bool(getattr(policy, "privileged", False))
-    if declared != privileged:
-        raise EvalConfigError(
-            f"--agent {spec}: the policy instance says privileged={declared}, its class/factory "
-            f"privileged={privileged}; declare it on the class"
-        )
+    problem = check_instance(spec, policy, grants)
+    if problem:
+        raise EvalConfigError(problem)
     close = getattr(policy, "close", None)
     if callable(close):
         try:
             close()
         except Exception as e:  # a failing close is the worker's problem, not the user's input
             print(f"[vista-mani] policy check: close() raised {one_line(e)}", file=sys.stderr)
-    return privileged
+    return grants
 
 
 def check_resume(jsonl: Path, records: list[dict], expect: dict[str, Any]) -> None:
@@ -476,7 +533,8 @@ def prepare(config: EvalConfig, episode_set: Any = None) -> RunPlan:
                 f"--shard {i}/{n}: no episodes (the selection has {len(selected)} episodes)"
             )
         positions, selected = positions[i::n], selected[i::n]
-    privileged = _check_policy(config.agent, factory, options)
+    privileged_keys, sensors = _check_policy(config.agent, factory, options)
+    privileged = bool(privileged_keys)
     custom = config.dataset_root is not None or config.episodes_file is not None
     setup = WorkerSetup(
         env_id=config.env_id,
@@ -497,6 +555,9 @@ def prepare(config: EvalConfig, episode_set: Any = None) -> RunPlan:
         episode_timeout=config.episode_timeout,
         max_worker_rss_mb=config.max_worker_rss_mb,
         env_episodes=[selected[0]] if custom and selected else None,
+        privileged_keys=privileged_keys,
+        sensors=sensors,
+        batch_size=config.batch_size,
     )
     plan = RunPlan(
         preset=preset,

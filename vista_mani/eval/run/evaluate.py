@@ -179,6 +179,8 @@ def _identity(config: EvalConfig, plan: RunPlan, commit: str | None) -> dict[str
         agent=config.agent,
         agent_options=plan.options,
         privileged=plan.privileged,
+        privileged_keys=plan.setup.privileged_keys,
+        sensors=plan.setup.sensors,
         seed=config.seed,
         shard=config.shard,
         git_commit=commit,
@@ -198,6 +200,7 @@ def _run_info(config: EvalConfig, plan: RunPlan, dirty: bool | None) -> dict[str
             "backend": config.backend,
             "ray_address": config.ray_address,
             "workers": config.workers,
+            "batch_size": config.batch_size,
             "episode_timeout": config.episode_timeout,
             "max_worker_rss_mb": config.max_worker_rss_mb,
             "episodes_requested": config.episodes,
@@ -317,6 +320,9 @@ def _run_locked(
             "resumed_records": skipped,
             "shard": None if config.shard is None else list(config.shard),
             "backend": config.backend,
+            "batch_size": config.batch_size,
+            "privileged_keys": list(plan.setup.privileged_keys),
+            "sensors": list(plan.setup.sensors),
             "episodes_file": config.episodes_file,
             "episode_timeout_s": config.episode_timeout,
             "max_worker_rss_mb": config.max_worker_rss_mb,
@@ -378,6 +384,7 @@ def cli(args: Any) -> int:
         max_worker_rss_mb=args.max_worker_rss,
         force=args.force,
         retry_errors=args.retry_errors,
+        batch_size=getattr(args, "batch_size", 1),
     )
     try:
         res = evaluate(config)

@@ -1,8 +1,10 @@
 """The per-episode loop: :class:`EpisodeRunner` owns one environment and one policy and turns each
 episode into an :class:`~vista_mani.eval.run.records.EpisodeRecord`.
 
-Per step the policy sees the observation (privileged keys removed unless it declared
-``privileged = True``, the episode's instruction added) and returns an action. An invalid action
+Per step the policy sees the env's observation as the flat dict of
+:func:`vista_mani.envs.observation.policy_observation` (either env layout), without the privileged
+keys and sensors it was not granted (``privileged``, ``sensors``: :mod:`vista_mani.agents.api`), the
+episode's instruction added, and returns an action. An invalid action
 (``None``, unknown name or index) is a step in which nothing happens: the env is not stepped, the last
 state repeats in the trajectory and ``invalid_actions`` counts it. ``Stop`` ends the episode with
 termination ``"stop"``, the preset's ``max_steps`` with ``"timeout"``, an exception in the policy or
@@ -20,12 +22,20 @@ import sys
 import time
 import traceback
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from vista_mani.agents.api import ACTION_NAMES, PRIVILEGED_KEYS, TaskSpec, action_to_index
+from vista_mani.agents.api import (
+    ACTION_NAMES,
+    PRIVILEGED_KEYS,
+    SENSOR_KEYS,
+    TaskSpec,
+    action_to_index,
+)
 from vista_mani.agents.registry import make_policy
-from vista_mani.eval.run.config import WorkerSetup, episode_seed
+from vista_mani.envs.observation import policy_observation
+from vista_mani.eval.run.config import WorkerSetup, check_instance, episode_seed
 from vista_mani.eval.run.records import EpisodeRecord, Score
 from vista_mani.eval.run.tasks import episode_task, scorer_for
 from vista_mani.eval.run.trajectory import Trajectory, info_scalar
@@ -36,8 +46,13 @@ ERROR_MAX_CHARS = 4000
 
 
 def short_traceback(exc: BaseException) -> str:
-    """The last frames of ``exc``'s traceback, at most :data:`ERROR_MAX_CHARS` characters."""
-    text = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__, limit=-4))
+    """The last frames of ``exc``'s traceback, at most :data:`ERROR_MAX_CHARS` characters. The
+    frame that caught it (the runner's, or the batch driver's) is left out when it has callees, so
+    that the text does not depend on which of them ran the episode."""
+    tb = exc.__traceback__
+    if tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    text = "".join(traceback.format_exception(type(exc), exc, tb, limit=-4))
     return text[-ERROR_MAX_CHARS:]
 
 
@@ -152,42 +167,73 @@ WORKER_POLICY_ERRORS: tuple[type[BaseException], ...] = (*POLICY_ERRORS, Keyboar
 only come from the policy itself, so it costs only the episode as well."""
 
 
-class EpisodeRunner:
-    """Owns one environment and one policy; runs episodes one at a time.
+@dataclass
+class _Episode:
+    """The running episode of an :class:`EpisodeRunner`: what its record is built from."""
 
-    ``in_worker``: this runs in a worker process (see :data:`WORKER_POLICY_ERRORS`). ``progress``
-    mirrors each episode's trajectory as it grows (see :class:`Progress`)."""
+    ep: dict
+    index: int
+    seed: int
+    t0: float
+    traj: Trajectory = field(default_factory=Trajectory)
+    termination: str | None = None
+    error: str | None = None
+    info: Mapping[str, Any] = field(default_factory=dict)
+    flat: dict = field(default_factory=dict)
+    """The env's observation now, as :func:`policy_observation` gives it (every key)."""
+    video: Any = None
+    action: Any = None
+    idx: int | None = None
+
+
+class EpisodeRunner:
+    """Owns one environment (or one sub-env of a batched one) and one policy: one episode slot.
+
+    Runs an episode whole (:meth:`run_episode_safe`) or step by step for the batch driver
+    (:mod:`.batch`): :meth:`begin`; while :meth:`observation` gives one, the policy's action goes to
+    :meth:`decide` and, when that returns an env action, to :meth:`step_env` (or the result of a
+    batched env step to :meth:`stepped`); :meth:`finish` gives the record. ``in_worker``: this runs
+    in a worker process (see :data:`WORKER_POLICY_ERRORS`). ``progress`` mirrors each episode's
+    trajectory as it grows (see :class:`Progress`). ``env`` (with ``env_index``): a view of one
+    sub-env of a shared batched env instead of an own one (never rebuilt here)."""
 
     def __init__(
-        self, setup: WorkerSetup, in_worker: bool = False, progress: Progress | None = None
+        self,
+        setup: WorkerSetup,
+        in_worker: bool = False,
+        progress: Progress | None = None,
+        env: Any = None,
+        env_index: int = 0,
     ) -> None:
         self.setup = setup
         self.progress = progress
         self._catch = WORKER_POLICY_ERRORS if in_worker else POLICY_ERRORS
         self.policy = make_policy(setup.agent, setup.agent_options)
-        declared = bool(getattr(self.policy, "privileged", False))
-        if declared != setup.privileged:
-            raise RuntimeError(
-                f"policy {setup.agent!r} instance says privileged={declared}, but its class/factory "
-                f"declared privileged={setup.privileged}; declare it on the class"
-            )
-        self.env = make_env(setup)
+        problem = check_instance(setup.agent, self.policy, (setup.privileged_keys, setup.sensors))
+        if problem:
+            raise RuntimeError(problem)
+        self._own_env = env is None
+        self.env = make_env(setup) if env is None else env
+        self.env_index = int(env_index)
+        self._hidden = frozenset(PRIVILEGED_KEYS + SENSOR_KEYS) - frozenset(
+            setup.privileged_keys + setup.sensors
+        )
         self._env_broken = False
         self._topdowns: dict[str, Any] = {}
         self._warned_topdown = False
         self._instruction: str | None = None
+        self._ep: _Episode | None = None
         self._traj: Trajectory | None = None
-        """The running episode's trajectory (kept by :meth:`run_episode_safe`'s error record)."""
+        """The running episode's trajectory (kept by :meth:`abandon`'s error record)."""
 
     def close(self) -> None:
-        with contextlib.suppress(Exception):
-            self.env.close()
+        if self._own_env:
+            with contextlib.suppress(Exception):
+                self.env.close()
 
-    def _policy_obs(self, obs: Mapping[str, Any]) -> dict:
-        if self.setup.privileged:
-            out = dict(obs)
-        else:
-            out = {k: v for k, v in obs.items() if k not in PRIVILEGED_KEYS}
+    def _policy_obs(self, flat: Mapping[str, Any]) -> dict:
+        """The granted keys of the flat observation (others a custom env gives pass through)."""
+        out = {k: v for k, v in flat.items() if k not in self._hidden}
         if self._instruction is not None:
             out["instruction"] = self._instruction
         return out
@@ -240,111 +286,173 @@ class EpisodeRunner:
             print(f"[vista-mani] trace for {ep.get('id')} failed: {e}", file=sys.stderr)
             return None
 
-    def run_episode(self, ep: dict, index: int) -> EpisodeRecord:
-        """Run one episode and return its record (never raises for policy or env failures)."""
-        t0 = time.perf_counter()
+    # ------------------------------------------------------------------ one episode, step by step
+
+    @property
+    def running(self) -> bool:
+        """An episode has begun and has not ended (it may still end at the step limit)."""
+        return self._ep is not None and self._ep.termination is None
+
+    def begin(self, ep: dict, index: int) -> None:
+        """Reset the env and the policy for episode ``ep`` (a failure ends it as an error)."""
         s = self.setup
         seed = episode_seed(s.base_seed, str(ep["id"]))
-        traj = self._traj = Trajectory()
-        termination: str | None = None
-        error: str | None = None
-        info: Mapping[str, Any] = {}
-        video = None
-        video_path = None
+        e = self._ep = _Episode(ep, index, seed, time.perf_counter())
+        self._traj = e.traj
         self._instruction = _episode_instruction(ep)
         catch = self._catch
         if self.progress is not None:
             self.progress.begin(index)
         try:
-            if self._env_broken:
+            if self._env_broken and self._own_env:
                 self.env.close()
                 self.env = make_env(s)
                 self._env_broken = False
             obs, info = self.env.reset(seed=seed, options={"episode": ep})
-            traj.observe(info)
-            self._mirror(traj)
-        except catch as e:
+            self._observe(obs, info)
+        except catch as ex:
             self._env_broken = True
-            termination, error = "error", "env.reset failed: " + short_traceback(e)
-        if termination is None:
+            self.fail("env.reset failed: " + short_traceback(ex))
+        if e.termination is None:
             try:
                 self.policy.reset(self._task(ep, seed))
-            except catch as e:
-                termination, error = "error", "policy.reset raised: " + short_traceback(e)
-        if termination is None:
+            except catch as ex:
+                self.fail("policy.reset raised: " + short_traceback(ex))
+        if e.termination is None:
             try:  # after the reset, so the first frame already has the policy's overlay layout
-                video = self._video(ep)
-                if video is not None:
-                    video.add(obs["rgb"], traj.poses[-1], f"{ep['id']} step 0", *self._overlay())
-            except Exception as e:
-                print(f"[vista-mani] video for {ep['id']} disabled: {e}", file=sys.stderr)
-                video = None
-        while termination is None:
-            if traj.steps >= s.max_steps:
-                termination = "timeout"
-                break
+                e.video = self._video(ep)
+                if e.video is not None:
+                    label = f"{ep['id']} step 0"
+                    e.video.add(e.flat["rgb"], e.traj.poses[-1], label, *self._overlay())
+            except Exception as ex:
+                print(f"[vista-mani] video for {ep['id']} disabled: {ex}", file=sys.stderr)
+                e.video = None
+
+    def _observe(self, obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
+        e = self._ep
+        e.flat = policy_observation(obs, self.env_index)
+        e.info = info
+        e.traj.observe(info)
+        self._mirror(e.traj)
+
+    def observation(self) -> dict | None:
+        """The policy's observation for the next step; None once the episode is over (the step
+        limit ends it here, ``"timeout"``)."""
+        e = self._ep
+        if e is None or e.termination is not None:
+            return None
+        if e.traj.steps >= self.setup.max_steps:
+            e.termination = "timeout"
+            return None
+        return self._policy_obs(e.flat)
+
+    def fail(self, message: str) -> None:
+        """End the running episode as an error with ``message``."""
+        self._ep.termination, self._ep.error = "error", message
+
+    def decide(self, action: Any) -> int | None:
+        """Count the policy's ``action`` as a step; the env action to send, or None: an invalid
+        action repeats the state, an unreadable one ends the episode."""
+        e = self._ep
+        try:
+            idx = action_to_index(action)
+        except self._catch as ex:  # e.g. a str subclass whose __str__ raises
+            self.fail(
+                f"policy.act returned an action that cannot be read: {safe_repr(action)} "
+                f"(type {type(action).__name__}): {safe_repr(ex, 200)}"
+            )
+            return None
+        e.traj.steps += 1
+        e.action, e.idx = action, idx
+        if idx is None:
+            e.traj.repeat_last()
+            self._mirror(e.traj)
+            self._video_frame()
+        return idx
+
+    def step_env(self, idx: int) -> None:
+        """Step this runner's own env with ``idx`` (:meth:`decide`'s answer)."""
+        try:
+            obs, _, _, _, info = self.env.step(idx)
+        except self._catch as ex:
+            self.stepped(None, None, ex)
+            return
+        self.stepped(obs, info)
+
+    def stepped(self, obs: Any, info: Any, exc: BaseException | None = None) -> None:
+        """The env's answer to the action :meth:`decide` returned: its observation and info, or the
+        exception the step raised (the episode ends as an error)."""
+        if exc is None:
             try:
-                action = self.policy.act(self._policy_obs(obs))
-            except catch as e:
-                termination, error = "error", "policy.act raised: " + short_traceback(e)
-                break
+                self._observe(obs, info)
+            except self._catch as ex:
+                exc = ex
+        if exc is not None:
+            self._env_broken = True
+            self.fail("env.step failed: " + short_traceback(exc))
+            return
+        if self._ep.idx == STOP:
+            self._ep.termination = "stop"
+        self._video_frame()
+
+    def _video_frame(self) -> None:
+        e = self._ep
+        if e.video is None:
+            return
+        try:
+            name = (
+                ACTION_NAMES[e.idx] if e.idx is not None else f"invalid {safe_repr(e.action, 30)}"
+            )
+            label = f"{e.ep['id']} step {e.traj.steps}: {name}"
+            e.video.add(e.flat["rgb"], e.traj.poses[-1], label, *self._overlay())
+        except Exception as ex:
+            print(f"[vista-mani] video for {e.ep['id']} stopped: {ex}", file=sys.stderr)
+            e.video.abort()
+            e.video = None
+
+    def finish(self) -> EpisodeRecord:
+        """The ended episode's record (video closed, scored, trace written)."""
+        e, s = self._ep, self.setup
+        video_path = None
+        if e.video is not None:
             try:
-                idx = action_to_index(action)
-            except catch as e:  # e.g. a str subclass whose __str__ raises
-                termination = "error"
-                error = (
-                    f"policy.act returned an action that cannot be read: {safe_repr(action)} "
-                    f"(type {type(action).__name__}): {safe_repr(e, 200)}"
-                )
-                break
-            traj.steps += 1
-            if idx is None:
-                traj.repeat_last()
-                self._mirror(traj)
-            else:
-                try:
-                    obs, _, _, _, info = self.env.step(idx)
-                    traj.observe(info)
-                    self._mirror(traj)
-                except catch as e:
-                    self._env_broken = True
-                    termination, error = "error", "env.step failed: " + short_traceback(e)
-                    break
-                if idx == STOP:
-                    termination = "stop"
-            if video is not None:
-                try:
-                    name = (
-                        ACTION_NAMES[idx] if idx is not None else f"invalid {safe_repr(action, 30)}"
-                    )
-                    label = f"{ep['id']} step {traj.steps}: {name}"
-                    video.add(obs["rgb"], traj.poses[-1], label, *self._overlay())
-                except Exception as e:
-                    print(f"[vista-mani] video for {ep['id']} stopped: {e}", file=sys.stderr)
-                    video.abort()
-                    video = None
-        if video is not None:
-            try:
-                p = video.close()
+                p = e.video.close()
                 video_path = None if p is None else f"videos/{p.name}"
-            except Exception as e:
-                print(f"[vista-mani] video for {ep['id']} failed: {e}", file=sys.stderr)
-        score, env_success, termination, error = self._score(ep, traj, info, termination, error)
-        trace_path = self._write_trace(ep)
+            except Exception as ex:
+                print(f"[vista-mani] video for {e.ep['id']} failed: {ex}", file=sys.stderr)
+        score, env_success, termination, error = self._score(
+            e.ep, e.traj, e.info, e.termination, e.error
+        )
+        trace_path = self._write_trace(e.ep)
+        self._ep = None
         return EpisodeRecord(
-            **s.record_identity(ep, index, seed),
+            **s.record_identity(e.ep, e.index, e.seed),
             **score.record_fields(),
-            steps=int(traj.steps),
+            steps=int(e.traj.steps),
             termination=termination,
             error=error,
-            invalid_actions=int(traj.invalid_actions),
-            target_ever_seen=bool(traj.target_ever_seen),
+            invalid_actions=int(e.traj.invalid_actions),
+            target_ever_seen=bool(e.traj.target_ever_seen),
             env_success=env_success,
-            trajectory=traj.poses,
+            trajectory=e.traj.poses,
             video=video_path,
             trace=trace_path,
-            wall_time_s=round(time.perf_counter() - t0, 4),
+            wall_time_s=round(time.perf_counter() - e.t0, 4),
         )
+
+    def run_episode(self, ep: dict, index: int) -> EpisodeRecord:
+        """Run one episode and return its record (never raises for policy or env failures)."""
+        self.begin(ep, index)
+        while (obs := self.observation()) is not None:
+            try:
+                action = self.policy.act(obs)
+            except self._catch as ex:
+                self.fail("policy.act raised: " + short_traceback(ex))
+                break
+            idx = self.decide(action)
+            if idx is not None:
+                self.step_env(idx)
+        return self.finish()
 
     def _mirror(self, traj: Trajectory) -> None:
         if self.progress is not None:
@@ -372,20 +480,26 @@ class EpisodeRunner:
                 error = (error + "\n" if error else "") + "metrics failed: " + short_traceback(e)
         return scorer.error_score(ep, traj), env_success, termination, error
 
+    def abandon(self, ep: dict, index: int, exc: BaseException) -> EpisodeRecord:
+        """The error record of an episode whose bookkeeping failed (or a policy's exception that
+        escaped it, e.g. ``SystemExit`` from ``video_overlay``), with the steps it had taken."""
+        self._env_broken = True
+        self._ep = None
+        msg = "runner failed: " + short_traceback(exc)
+        print(f"[vista-mani] episode {ep.get('id')}: {msg}", file=sys.stderr)
+        try:
+            return crash_record(ep, index, self.setup, msg, self._traj)
+        except Exception:  # the trajectory itself is what broke the bookkeeping
+            return crash_record(ep, index, self.setup, msg)
+
     def run_episode_safe(self, ep: dict, index: int) -> EpisodeRecord:
-        """:meth:`run_episode`, but a failure of the bookkeeping itself (or a policy's exception that
-        escaped it, e.g. ``SystemExit`` from ``video_overlay``) becomes an error record too."""
+        """:meth:`run_episode`, but a failure of the bookkeeping itself becomes an error record too
+        (:meth:`abandon`)."""
         self._traj = None
         try:
             return self.run_episode(ep, index)
         except self._catch as e:
-            self._env_broken = True
-            msg = "runner failed: " + short_traceback(e)
-            print(f"[vista-mani] episode {ep.get('id')}: {msg}", file=sys.stderr)
-            try:
-                return crash_record(ep, index, self.setup, msg, self._traj)
-            except Exception:  # the trajectory itself is what broke the bookkeeping
-                return crash_record(ep, index, self.setup, msg)
+            return self.abandon(ep, index, e)
 
     def _task(self, ep: dict, seed: int) -> TaskSpec:
         return TaskSpec(

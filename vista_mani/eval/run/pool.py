@@ -1,18 +1,25 @@
-"""Worker processes (``multiprocessing`` *spawn* context), each with one :class:`EpisodeRunner`.
+"""Worker processes (``multiprocessing`` *spawn* context; the worker side is :mod:`.worker`), each
+with one :class:`EpisodeRunner`, or with ``--batch-size N`` a
+:class:`~vista_mani.eval.run.batch.BatchDriver` of N slots in lockstep.
 
 Each worker starts with the single-thread variables of :data:`THREAD_ENV` (and
 ``torch.set_num_threads(1)``) set before sapien or torch is imported, builds the environment and the
-policy once, then runs one episode per request; jobs go out scene by scene (:mod:`.schedule`), so a
-worker rebuilds its scene only when the scene changes. What can go wrong costs one episode at most:
+policy once, then runs the episodes the parent sends (one at a time, or up to N in flight); jobs go
+out scene by scene (:mod:`.schedule`), so a worker rebuilds its scene only when the scene changes.
+What can go wrong costs one episode at most:
 
 - a worker that dies mid-episode (``os._exit``, a segfault): its episode gets an ``"error"`` record
   with the exit code and the steps it had taken (mirrored into shared memory as they happen), a fresh
   worker takes over and the run goes on;
-- an episode that runs past ``setup.episode_timeout`` seconds (a hung ``reset`` or ``act``): the parent
-  kills the worker (SIGTERM, then SIGKILL), records the episode as an ``"error"`` naming the timeout,
-  and replaces the worker;
-- a worker whose resident memory exceeds ``setup.max_worker_rss_mb`` after an episode is replaced
-  before its next one (the records are unaffected).
+- an episode that runs past ``setup.episode_timeout`` seconds (a hung ``reset`` or ``act``; with N
+  slots, N times that, since the slots share the worker): the parent kills the worker (SIGTERM, then
+  SIGKILL), records the episode as an ``"error"`` naming the timeout, and replaces the worker;
+- when a batched worker dies or is killed with several episodes in flight, the parent cannot tell
+  which one did it: each of them runs again alone (on an empty worker, with the plain timeout), so
+  the culprit gets the record it would have had unbatched and the others their normal records
+  (``stats["rerun"]`` counts them);
+- a worker whose resident memory exceeds ``setup.max_worker_rss_mb`` after an episode gets no new
+  episode and is replaced once those in flight are done (the records are unaffected).
 
 A worker that cannot start (or is not ready within ``max(episode_timeout, MIN_START_TIMEOUT_S)``)
 aborts the run with :class:`WorkerStartError`. SIGTERM to the parent stops every worker and raises
@@ -24,38 +31,45 @@ was ``kill -9``'d.
 from __future__ import annotations
 
 import contextlib
+import math
 import multiprocessing as mp
 import os
 import signal
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from multiprocessing.connection import wait as mp_wait
 from typing import Any
 
-import numpy as np
-
+from vista_mani.eval.run.batch import BatchDriver
 from vista_mani.eval.run.config import WorkerSetup, WorkerStartError
-from vista_mani.eval.run.loop import EpisodeRunner, crash_record, short_traceback
+from vista_mani.eval.run.loop import EpisodeRunner, crash_record
 from vista_mani.eval.run.records import EpisodeRecord
 from vista_mani.eval.run.schedule import Job, SceneScheduler
 from vista_mani.eval.run.trajectory import Trajectory
+from vista_mani.eval.run.worker import (
+    THREAD_ENV,
+    SharedProgress,
+    peak_rss_mb,
+    rss_mb,
+    worker_main,
+)
 
-__all__ = ["THREAD_ENV", "Job", "RunInterrupted", "run_in_process", "run_pool", "worker_main"]
-
-THREAD_ENV = {
-    "LP_NUM_THREADS": "1",
-    "OMP_NUM_THREADS": "1",
-    "MKL_NUM_THREADS": "1",
-    "OPENBLAS_NUM_THREADS": "1",
-}
-"""Set in each worker before sapien, torch or numpy's BLAS start their thread pools."""
+__all__ = [
+    "THREAD_ENV",
+    "Job",
+    "RunInterrupted",
+    "peak_rss_mb",
+    "rss_mb",
+    "run_in_process",
+    "run_pool",
+    "worker_main",
+]
 
 POLL_S = 5.0
 """Longest wait for a worker message before the deadlines are checked again."""
-PARENT_CHECK_S = 1.0
-"""How often a worker checks that its parent is still alive."""
 MIN_START_TIMEOUT_S = 600.0
 """A worker must be ready within ``max(episode_timeout, this)`` seconds (loading a policy's models
 may take longer than one of its episodes)."""
@@ -64,151 +78,6 @@ may take longer than one of its episodes)."""
 class RunInterrupted(KeyboardInterrupt):
     """SIGTERM reached the process running the episodes: the workers are stopped, the records
     already handed to ``on_record`` stay (``--resume`` continues the run)."""
-
-
-# --------------------------------------------------------------------------- worker side
-
-
-class SharedProgress:
-    """The running episode's trajectory in shared memory (one float64 buffer per worker slot).
-
-    The worker writes each new state as it happens (a few array stores per step, no message); the
-    parent reads it only after the worker died or was killed, so reads never race with writes. The
-    row count is written after the row and the episode index after the reset of the counters, so a
-    worker killed mid-write leaves a consistent prefix.
-    """
-
-    HEADER = 5  # episode index, rows, steps, invalid actions, target ever seen
-    ROW = 7  # x, y, z, yaw, horizon, geodesic distance, horizontal distance
-
-    def __init__(self, buf: Any) -> None:
-        self.buf = buf
-        self.arr = np.frombuffer(buf, dtype=np.float64)
-        self.capacity = (len(self.arr) - self.HEADER) // self.ROW
-
-    @classmethod
-    def create(cls, ctx: Any, max_steps: int) -> Any:
-        """A zeroed buffer for episodes of at most ``max_steps`` steps (passed to the worker)."""
-        buf = ctx.RawArray("d", cls.HEADER + cls.ROW * (int(max_steps) + 2))
-        np.frombuffer(buf, dtype=np.float64)[0] = -1.0
-        return buf
-
-    def begin(self, index: int) -> None:
-        self.arr[1:5] = 0.0
-        self.arr[0] = float(index)
-
-    def update(self, traj: Trajectory) -> None:
-        a, h, w = self.arr, self.HEADER, self.ROW
-        n = min(len(traj.poses), len(traj.geodesic), len(traj.horizontal), self.capacity)
-        for i in range(int(a[1]), n):
-            a[h + i * w : h + i * w + 5] = traj.poses[i]
-            a[h + i * w + 5] = traj.geodesic[i]
-            a[h + i * w + 6] = traj.horizontal[i]
-        a[2], a[3], a[4] = traj.steps, traj.invalid_actions, float(traj.target_ever_seen)
-        a[1] = n
-
-    def read(self, index: int) -> Trajectory | None:
-        """What episode ``index`` had observed, or ``None`` when the buffer holds another episode."""
-        a, h, w = self.arr, self.HEADER, self.ROW
-        if int(a[0]) != index:
-            return None
-        n = int(a[1])
-        rows = a[h : h + n * w].reshape(n, w)
-        return Trajectory(
-            poses=[[float(v) for v in r[:5]] for r in rows],
-            geodesic=[float(v) for v in rows[:, 5]],
-            horizontal=[float(v) for v in rows[:, 6]],
-            target_ever_seen=bool(a[4]),
-            steps=int(a[2]),
-            invalid_actions=int(a[3]),
-        )
-
-
-def rss_mb() -> float | None:
-    """This process's resident memory now, MiB (Linux ``/proc``, else psutil; None without)."""
-    try:
-        with open("/proc/self/statm") as f:
-            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        import psutil
-
-        return psutil.Process().memory_info().rss / 2**20
-    except Exception:
-        return None
-
-
-def peak_rss_mb() -> float | None:
-    """This process's peak resident memory so far, MiB (``getrusage``; None where unavailable)."""
-    try:
-        import resource
-
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    except (ImportError, OSError):
-        return None
-    return peak / 2**20 if sys.platform == "darwin" else peak / 2**10
-
-
-def _exit_with_parent() -> None:
-    """Make this worker exit when its parent dies, even by SIGKILL: the kernel's parent-death signal
-    (Linux), and a thread that watches ``os.getppid()`` (everywhere; covers the start-up race)."""
-    ppid = os.getppid()
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(Exception):
-            import ctypes
-
-            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-
-    def watch() -> None:
-        while True:
-            if os.getppid() != ppid:
-                os._exit(1)
-            time.sleep(PARENT_CHECK_S)
-
-    threading.Thread(target=watch, name="vista-mani-parent-watch", daemon=True).start()
-
-
-def worker_main(conn: Any, setup: WorkerSetup, progress_buf: Any = None) -> None:
-    """Entry point of a spawned worker: build env + policy once, then serve episode requests.
-
-    Messages to the parent: ``("ready", pid, rss_mb)`` or ``("setup_error", traceback)`` once, then
-    ``("record", record, rss_mb, peak_rss_mb)`` per episode."""
-    os.environ.update(THREAD_ENV)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _exit_with_parent()
-    try:
-        try:
-            import torch
-
-            torch.set_num_threads(1)
-        except ImportError:
-            pass
-        progress = None if progress_buf is None else SharedProgress(progress_buf)
-        runner = EpisodeRunner(setup, in_worker=True, progress=progress)
-    except BaseException as e:
-        conn.send(("setup_error", short_traceback(e)))
-        conn.close()
-        return
-    conn.send(("ready", os.getpid(), rss_mb()))
-    try:
-        while True:
-            try:
-                msg = conn.recv()
-            except (EOFError, OSError):
-                break
-            if msg is None:
-                break
-            index, ep = msg
-            record = runner.run_episode_safe(ep, index)
-            try:
-                conn.send(("record", record, rss_mb(), peak_rss_mb()))
-            except (BrokenPipeError, EOFError, OSError):  # the parent is gone
-                break
-    finally:
-        runner.close()
-        with contextlib.suppress(Exception):
-            conn.close()
 
 
 # --------------------------------------------------------------------------- parent side
@@ -257,15 +126,18 @@ def note_rss(track: list[float], now_mb: float | None, peak_mb: float | None = N
 
 
 class _Worker:
-    """The parent's handle on one worker: its process, pipe, progress buffer, job and RSS."""
+    """The parent's handle on one worker: its process, pipe, progress buffers (one per slot), the
+    jobs in flight and RSS."""
 
     def __init__(self, ctx: Any, setup: WorkerSetup, wid: int) -> None:
         self.wid = wid
         self.conn, child = ctx.Pipe(duplex=True)
-        self.progress_buf = SharedProgress.create(ctx, setup.max_steps)
+        self.capacity = max(1, int(setup.batch_size))
+        bufs = [SharedProgress.create(ctx, setup.max_steps) for _ in range(self.capacity)]
+        self.progress_bufs = bufs
         self.proc = ctx.Process(
             target=worker_main,
-            args=(child, setup, self.progress_buf),
+            args=(child, setup, bufs if self.capacity > 1 else bufs[0]),
             name=f"vista-mani-worker-{wid}",
             daemon=True,
         )
@@ -274,27 +146,47 @@ class _Worker:
         child.close()
         self.spawned_at = time.monotonic()
         self.ready = False
-        self.job: Job | None = None
-        self.job_started = 0.0
+        self.jobs: dict[int, Job] = {}
+        """In flight, by episode index."""
+        self.deadlines: dict[int, float] = {}
+        """When each job in flight times out (monotonic clock; inf without a limit)."""
+        self.solo = False
+        """It runs a job alone (one that was in flight when a batched worker died)."""
+        self.draining = False
+        """Over ``--max-worker-rss``: no new jobs; replaced once its jobs are done."""
         self.gone = False
         self.ready_rss: float | None = None
         self.rss: list[float] = []
         """[start, peak, end] MiB: after its first episode (env, policy and first scene built),
         the most, after its last episode."""
 
-    def send(self, job: Job) -> None:
-        self.job = job
-        self.job_started = time.monotonic()
+    def send(self, job: Job, timeout: float | None) -> None:
+        """Send ``job``; with slots, an episode may take ``capacity`` times the timeout (it shares
+        the worker with the others), alone the timeout itself."""
+        scale = 1 if self.solo else self.capacity
+        self.jobs[job[0]] = job
+        self.deadlines[job[0]] = time.monotonic() + (
+            math.inf if timeout is None else timeout * scale
+        )
         self.conn.send(job)
+
+    def done(self, index: int) -> None:
+        self.jobs.pop(index, None)
+        self.deadlines.pop(index, None)
+        self.solo = self.solo and bool(self.jobs)
 
     def note_rss(self, now_mb: float | None, peak_mb: float | None = None) -> None:
         note_rss(self.rss, now_mb, peak_mb)
 
     def progress(self, index: int) -> Trajectory | None:
-        try:
-            return SharedProgress(self.progress_buf).read(index)
-        except Exception:  # a torn buffer must not cost the record
-            return None
+        for buf in self.progress_bufs:
+            try:
+                traj = SharedProgress(buf).read(index)
+            except Exception:  # a torn buffer must not cost the record
+                continue
+            if traj is not None:
+                return traj
+        return None
 
     def _close(self) -> None:
         self.gone = True
@@ -349,20 +241,33 @@ def run_in_process(
     setup: WorkerSetup, jobs: list[Job], on_record: Callable[[EpisodeRecord], None]
 ) -> None:
     """Run ``jobs`` in this process (``workers=0``: debugging, tests), scene by scene. SIGTERM
-    raises :class:`RunInterrupted` between episodes or inside one."""
-    runner = EpisodeRunner(setup)
+    raises :class:`RunInterrupted` between episodes or inside one. ``setup.batch_size > 1`` runs
+    that many slots in lockstep (:class:`~vista_mani.eval.run.batch.BatchDriver`)."""
+    batched = setup.batch_size > 1
+    runner: Any = BatchDriver(setup, setup.batch_size) if batched else EpisodeRunner(setup)
     sched = SceneScheduler(jobs)
     state = {"waiting": True}
+
+    def hand(record: EpisodeRecord) -> None:
+        state["waiting"] = False
+        on_record(record)
+        state["waiting"] = True
+        if state.get("term"):
+            raise RunInterrupted("SIGTERM")
+
     try:
         with _sigterm_raises(state):
-            while (job := sched.take(0)) is not None:
-                index, ep = job
-                record = runner.run_episode_safe(ep, index)
-                state["waiting"] = False
-                on_record(record)
-                state["waiting"] = True
-                if state.get("term"):
-                    raise RunInterrupted("SIGTERM")
+            if not batched:
+                while (job := sched.take(0)) is not None:
+                    hand(runner.run_episode_safe(job[1], job[0]))
+                return
+            while True:
+                while runner.free_slot() is not None and (job := sched.take(0)) is not None:
+                    runner.start(job)
+                if runner.idle():
+                    break
+                for record in runner.round():
+                    hand(record)
     finally:
         runner.close()
 
@@ -391,9 +296,16 @@ def run_pool(
     out.update(crashes=0, timeouts=0, recycled=0, rss_mb={})
     state: dict = {}
     warned_start_rss = False
+    suspects: deque[Job] = deque()
+    """Jobs that were in flight on a batched worker that died or was killed: each runs again alone,
+    so that the episode that caused it gets the record it would have had unbatched."""
+    out["rerun"] = 0
 
     def spawn() -> None:
         workers.append(_Worker(ctx, setup, len(workers)))
+
+    def work_left() -> int:
+        return len(sched) + len(suspects)
 
     def retire(w: _Worker, how: Callable[[], None]) -> None:
         how()
@@ -403,20 +315,40 @@ def run_pool(
             out["rss_mb"][w.wid] = [round(v, 1) for v in rss]
 
     def feed(w: _Worker) -> None:
-        job = sched.take(w.wid)
-        if job is None:
+        """Fill ``w``'s free slots (a suspect only into an empty worker, alone); stop it when
+        nothing is left for it, replace it when it drained for memory."""
+        while not (w.draining or w.solo) and len(w.jobs) < w.capacity:
+            if suspects:
+                if not w.jobs:
+                    w.solo = True
+                    w.send(suspects.popleft(), timeout)
+                break
+            job = sched.take(w.wid)
+            if job is None:
+                break
+            w.send(job, timeout)
+        if not w.jobs:
             retire(w, w.stop)
-        else:
-            w.send(job)
+            if w.draining and work_left():
+                spawn()
 
     def lose(w: _Worker, why: str, kind: str) -> None:
-        """``w`` died or was killed mid-episode: record the episode, start a replacement."""
-        index, ep = w.job
-        w.job = None
-        print(f"[vista-mani] episode {ep['id']}: {why}", file=sys.stderr)
-        on_record(crash_record(ep, index, setup, why, w.progress(index)))
-        out[kind] += 1
-        if len(sched):
+        """``w`` died or was killed mid-episode: record the episode (several in flight: run each
+        again alone), start a replacement."""
+        jobs = sorted(w.jobs.values(), key=lambda j: j[0])
+        w.jobs.clear()
+        w.deadlines.clear()
+        if len(jobs) == 1:
+            ((index, ep),) = jobs
+            print(f"[vista-mani] episode {ep['id']}: {why}", file=sys.stderr)
+            on_record(crash_record(ep, index, setup, why, w.progress(index)))
+            out[kind] += 1
+        else:
+            ids = [str(ep["id"]) for _, ep in jobs]
+            print(f"[vista-mani] episodes {ids}: {why}; each runs again alone", file=sys.stderr)
+            suspects.extend(jobs)
+            out["rerun"] += len(jobs)
+        if work_left():
             spawn()
 
     def handle(w: _Worker, msg: tuple) -> None:
@@ -440,14 +372,12 @@ def run_pool(
             feed(w)
         elif kind == "record":
             _, record, now_mb, peak_mb = msg
-            w.job = None
+            w.done(record.episode_index)
             w.note_rss(now_mb, peak_mb)
-            if over_rss_limit(w.wid, w.proc.pid, now_mb, limit, len(sched)):
+            if not w.draining and over_rss_limit(w.wid, w.proc.pid, now_mb, limit, work_left()):
                 out["recycled"] += 1
-                retire(w, w.stop)
-                spawn()
-            else:
-                feed(w)  # before on_record: the worker goes on while the record is fsynced
+                w.draining = True
+            feed(w)  # before on_record: the worker goes on while the record is fsynced
             state["waiting"] = False
             on_record(record)
             state["waiting"] = True
@@ -463,7 +393,7 @@ def run_pool(
                 f"worker {w.wid} died during start-up with exit code {code} "
                 f"(env {setup.env_id!r}, agent {setup.agent!r})"
             )
-        if w.job is not None:
+        if w.jobs:
             lose(
                 w,
                 f"worker process {w.proc.pid} died with exit code {code} while running this episode",
@@ -479,7 +409,7 @@ def run_pool(
                 f"agent {setup.agent!r}; the limit is max(--episode-timeout, "
                 f"{MIN_START_TIMEOUT_S:g} s))"
             )
-        if w.job is not None and now - w.job_started > timeout:
+        if w.jobs and now > min(w.deadlines.values()):
             pid = w.proc.pid
             retire(w, w.kill)
             lose(
@@ -493,7 +423,7 @@ def run_pool(
         if timeout is None:
             return POLL_S
         now = time.monotonic()
-        ends = [w.job_started + timeout for w in live if w.job is not None]
+        ends = [min(w.deadlines.values()) for w in live if w.jobs]
         ends += [w.spawned_at + start_timeout for w in live if not w.ready]
         return min([POLL_S] + [max(0.0, t - now + 0.01) for t in ends])
 

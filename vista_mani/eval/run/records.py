@@ -11,9 +11,16 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-SCHEMA_VERSION = 1
-"""Version of the record's fields. Version 1 records carry no ``schema_version`` key (every record
-written so far is version 1, and ``--resume`` appends to such files); a later version writes it."""
+from vista_mani.agents.api import PRIVILEGED_KEYS
+
+SCHEMA_VERSION = "1.1"
+"""Version of the record's fields, ``"major.minor"``, written as the record's first key. Version 1
+records carry no ``schema_version`` key; 1.1 added ``privileged_keys`` and ``sensors``. A reader of
+major version 1 reads every 1.x up to its own minor (an older record gets the fields it lacks, see
+:func:`upgrade`), so ``--resume``, ``merge`` and the results pages go on reading old files."""
+
+READS_MINOR = 1
+"""The newest minor version of major version 1 this code reads."""
 
 OPTIONAL_FIELDS: tuple[str, ...] = ("reference_path", "ndtw", "sdtw", "trace")
 """Fields written only when set: a task's own fields (R2R) and the policy's trace file."""
@@ -76,6 +83,10 @@ class EpisodeRecord:
     agent: str
     agent_options: dict[str, Any]
     privileged: bool
+    privileged_keys: list[str]
+    """The privileged observation keys the policy was granted, sorted ([] for none)."""
+    sensors: list[str]
+    """The non-privileged sensors it opted into (``gps_compass``, ``last_action_success``), sorted."""
     seed_base: int
     seed: int
     target_category: str | None
@@ -108,7 +119,7 @@ class EpisodeRecord:
 
     def to_json(self) -> dict[str, Any]:
         """The record as the JSON object of its line (``results.JsonlWriter`` writes it)."""
-        return {
+        return {"schema_version": SCHEMA_VERSION} | {
             f.name: getattr(self, f.name)
             for f in dataclasses.fields(self)
             if not (f.name in OPTIONAL_FIELDS and getattr(self, f.name) is None)
@@ -117,12 +128,8 @@ class EpisodeRecord:
     @classmethod
     def from_json(cls, obj: Mapping[str, Any]) -> EpisodeRecord:
         """A record from one parsed line; ``ValueError`` names unknown or missing fields."""
-        data = dict(obj)
-        version = data.pop("schema_version", 1)
-        if version != SCHEMA_VERSION:
-            raise ValueError(
-                f"episode record schema_version {version!r}, this reads {SCHEMA_VERSION}"
-            )
+        data = upgrade(obj)
+        data.pop("schema_version")
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - names)
         if unknown:
@@ -131,3 +138,32 @@ class EpisodeRecord:
             return cls(**data)
         except TypeError as e:
             raise ValueError(f"episode record {data.get('episode_id')!r}: {e}") from None
+
+
+def record_minor(version: Any) -> int | None:
+    """The minor version of a record's ``schema_version`` of major version 1 (absent: 0), else None."""
+    if version in (None, 1):
+        return 0
+    major, _, minor = str(version).partition(".")
+    if major != "1" or not minor.isdigit():
+        return None
+    return int(minor)
+
+
+def upgrade(obj: Mapping[str, Any]) -> dict[str, Any]:
+    """A parsed record as the current version, ``ValueError`` for a version this does not read.
+
+    A version 1 record gets ``privileged_keys`` (every privileged key when it was privileged: what a
+    privileged policy saw then) and ``sensors`` ([]: there were none)."""
+    data = dict(obj)
+    version = data.get("schema_version")
+    minor = record_minor(version)
+    if minor is None or minor > READS_MINOR:
+        raise ValueError(f"episode record schema_version {version!r}, this reads {SCHEMA_VERSION}")
+    if minor == 0:
+        data.setdefault(
+            "privileged_keys", sorted(PRIVILEGED_KEYS) if data.get("privileged") else []
+        )
+        data.setdefault("sensors", [])
+    data["schema_version"] = SCHEMA_VERSION
+    return data

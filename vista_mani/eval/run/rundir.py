@@ -19,10 +19,11 @@ import hashlib
 import json
 import os
 import socket
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from vista_mani.agents.api import PRIVILEGED_KEYS
 from vista_mani.eval import results as R
 from vista_mani.eval.run.config import EvalConfigError
 from vista_mani.paths import MODELS_DIR
@@ -41,6 +42,8 @@ IDENTITY_KEYS: tuple[str, ...] = (
     "agent",
     "agent_options",
     "privileged",
+    "privileged_keys",
+    "sensors",
     "seed",
     "package_version",
     "git_commit",
@@ -48,6 +51,17 @@ IDENTITY_KEYS: tuple[str, ...] = (
     "shard",
 )
 """What a resumed run must share with ``run.json`` (the episode count / ids may grow)."""
+
+
+def upgrade_identity(identity: Mapping[str, Any]) -> dict[str, Any]:
+    """A run.json identity written before ``privileged_keys`` / ``sensors`` existed, with them: every
+    privileged key when it was privileged (what such a policy saw), no sensors."""
+    out = dict(identity)
+    if "privileged_keys" not in out:
+        out["privileged_keys"] = sorted(PRIVILEGED_KEYS) if out.get("privileged") else []
+    out.setdefault("sensors", [])
+    return out
+
 
 NOT_WEIGHTS: tuple[str, ...] = ("*_measurements.json", "reproductions.json")
 """Files under the models folder that no policy reads: the measurement commands write them for the
@@ -196,6 +210,8 @@ def run_identity(
     agent: str,
     agent_options: Mapping[str, Any],
     privileged: bool,
+    privileged_keys: Sequence[str] = (),
+    sensors: Sequence[str] = (),
     seed: int,
     shard: tuple[int, int] | None,
     git_commit: str | None,
@@ -214,6 +230,8 @@ def run_identity(
             "agent": agent,
             "agent_options": dict(agent_options),
             "privileged": bool(privileged),
+            "privileged_keys": list(privileged_keys),
+            "sensors": list(sensors),
             "seed": int(seed),
             "package_version": R._dist_version("vista-mani") or __version__,
             "git_commit": git_commit,
@@ -286,7 +304,7 @@ def start_run_json(
             "forced_resumes": [],
         }
     else:
-        diff = differences(old["identity"], identity, IDENTITY_KEYS)
+        diff = differences(upgrade_identity(old["identity"]), identity, IDENTITY_KEYS)
         if diff and not force:
             key, a, b = diff[0]
             more = f" (and {len(diff) - 1} more)" if len(diff) > 1 else ""
