@@ -183,6 +183,24 @@ def test_route_following_changes_the_chosen_frontier():
     assert chosen_frontier_x(around.scorer(None)) < 0
 
 
+def test_base_weight_decides_who_owns_the_frontier_choice():
+    """VISTA's setting (ROUTE_REASONER_WEIGHT): its reasoner's ranking (here: prefer the frontier
+    behind) overrides the route heading; at the follower's default weight it only nudges."""
+    from dataclasses import replace
+
+    from vista_mani.agents.vista.agent import ROUTE_REASONER_WEIGHT
+
+    def behind_first(frontiers, ctx):
+        return [-float(f.goal_xy[0]) for f in frontiers]
+
+    steps = [S("leave", room="kitchen"), STOP_STEP]
+    follower_decides = RouteFollower(steps)
+    assert chosen_frontier_x(follower_decides.scorer(behind_first)) > 2.5
+    reasoner_decides = RouteFollower(steps)
+    reasoner_decides.config = replace(reasoner_decides.config, base_weight=ROUTE_REASONER_WEIGHT)
+    assert chosen_frontier_x(reasoner_decides.scorer(behind_first)) < 0
+
+
 def test_leave_drives_through_a_doorway_and_gates_the_stop_landmark():
     occ = blank_map()
     wall_with_door(occ, y=1.5)

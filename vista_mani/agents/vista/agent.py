@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from typing import Any
 
 import numpy as np
@@ -95,6 +95,15 @@ AGREEMENT_DILATION = 3
 """Pixels A_t's mask grows by before it is compared with the localizer's detected pixels."""
 
 
+ROUTE_REASONER_WEIGHT = 100.0
+"""The route follower's ``base_weight`` under VISTA: metres from the reasoner's first frontier to
+its last, so that the reasoner (which weighs the follower's route cost like distance, next to its
+imagination and alignment cues) decides and the follower's cost only breaks ties. Chosen on the
+first 24 TRAIN routes: SR 19/24 against 20/24 with the follower deciding (``base_weight`` 1), but
+there imagination and AIS changed 0 and 1 of 12 routes, here 11 and 8 of 24
+(runs/dev_r2r/NOTES.md)."""
+
+
 class VistaPolicy(CowPolicy):
     """The VISTA agent (see the module docstring).
 
@@ -146,6 +155,8 @@ class VistaPolicy(CowPolicy):
             route=route,
             parser=parser,
         )
+        # routes: the reasoner owns the frontier choice; the follower's own cost only breaks ties
+        self.route_config = replace(self.route_config, base_weight=ROUTE_REASONER_WEIGHT)
         if inpaint_every < 1:
             raise PolicyOptionError(f"option inpaint_every={inpaint_every}: must be >= 1")
         if imagine_steps < 1:
