@@ -122,8 +122,11 @@ VAL_INFORMED = [
     "- issue 15 (routes): no val run informed it. The issue's own val_unseen numbers (search for "
     "the stopping landmark alone) motivated route following; its constants were chosen on the "
     "first 24 TRAIN routes, the parser on train instructions (a held-out-phrasing proxy built "
-    "from train's own phrasings), and VISTA's `route_weight` (0.5) was derived from the route "
-    "follower's train-chosen trade-off, not tuned.",
+    "from train's own phrasings). VISTA's reasoner weighs the follower's route cost in metres "
+    "like distance (derived, not tuned) and owns the frontier choice (follower `base_weight` "
+    "100): chosen on the first 24 TRAIN routes, where it cost 1 success of 24 against the "
+    "follower deciding but let imagination and AIS change 11 and 8 of 24 routes (0 and 1 of "
+    "12 before).",
     "",
 ]
 
