@@ -2,7 +2,7 @@
 # The README's main job: set-up (idempotent), then a real evaluation of the VISTA agent with its
 # embedded defaults (shipped imaginer, alignment filter, localizer, calibrated scheduler, rules
 # reasoner) beside the CoW baseline with the same learned localizer and the privileged oracle, on the
-# first EPISODES val episodes of VistaObjectNav-v1 (cow preset). Ends in runs/demo/report.md (results
+# first EPISODES val episodes of VistaObjectNav-v1 (cow preset). Ends in runs/demo/report.md and report.html (results
 # table) beside per-run files; VISTA's per-step traces are in runs/demo/vista/traces/.
 # Budget: about 15 minutes on a 2-core CPU machine. Override the size with EPISODES=N WORKERS=W.
 set -euo pipefail
@@ -35,7 +35,8 @@ run vista vista
 run cow_learned cow --agent-opt localizer=learned
 run oracle oracle
 $VM report "$OUT/vista" "$OUT/cow_learned" "$OUT/oracle" --out "$OUT/report.md"
+$VM report "$OUT/vista" "$OUT/cow_learned" "$OUT/oracle" --out "$OUT/report.html"
 echo
 cat "$OUT/report.md"
 echo
-echo "[demo] results: $OUT/*/episodes.jsonl, $OUT/*/summary.json, report: $OUT/report.md"
+echo "[demo] results: $OUT/*/episodes.jsonl, $OUT/*/summary.json, report: $OUT/report.md and $OUT/report.html (one self-contained page with per-episode maps)"

@@ -4,9 +4,11 @@ Evaluate and compare::
 
     vista-mani eval --env VistaObjectNav-v1 --split val --agent oracle --episodes 100 --workers 2 \\
         --out runs/oracle-val [--preset cow] [--seed 0] [--resume] [--video] [--agent-opt k=v ...] \\
-        [--episodes-file FILE] [--shard I/N] [--backend local|ray] [--episode-timeout S] ...
+        [--episodes-file FILE] [--shard I/N] [--backend local|ray] [--episode-timeout S] \\
+        [--batch-size N] ...
     vista-mani merge runs/oracle-val runs/oracle-val-0of2 runs/oracle-val-1of2
     vista-mani report runs/oracle-val runs/random-val --out docs/report.md
+    vista-mani report runs/oracle-val runs/random-val --out report.html [--gallery 60]
     vista-mani agents list
 
 Episode data sets (``vista_mani.envs.episodes``)::
