@@ -228,7 +228,7 @@ def test_initialize_episode_renews_only_the_named_sub_envs(monkeypatch):
         _scenes=[SimpleNamespace(to_json=lambda s=s: s) for s in "abc"],
         _states=[],
         _followers=[],
-        _teleport=lambda: teleports.append(1),
+        _teleport=lambda env_idx=None: teleports.append(env_idx),
     )
     stub._pending = {0: {"id": "a0"}, 1: {"id": "b0"}, 2: {"id": "c0"}}
     VistaObjectNavEnv._initialize_episode(stub, torch.arange(3), {})
@@ -239,7 +239,7 @@ def test_initialize_episode_renews_only_the_named_sub_envs(monkeypatch):
     VistaObjectNavEnv._initialize_episode(stub, torch.tensor([2, 0]), {})
     assert [s.episode["id"] for s in stub._states] == ["a1", "b0", "c1"]
     assert stub._states[1] is first[1] and stub._states[0] is not first[0]
-    assert len(teleports) == 2  # every sub-env's agent is put back where its state says
+    assert teleports == [None, [2, 0]]  # all joints, then only the reset sub-envs' rows
     stub._states, stub._followers, stub._pending = [], [], {1: {"id": "b1"}}
     with pytest.raises(RuntimeError, match="never had episodes"):
         VistaObjectNavEnv._initialize_episode(stub, torch.tensor([1]), {})

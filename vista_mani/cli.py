@@ -115,9 +115,20 @@ def _error(prog: str, msg: str, code: int) -> int:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from vista_mani.eval.run.evaluate import cli
+    early = args.backend == "ray" and args.ray_address is None and args.workers >= 1
+    if early:  # Ray's daemons come up while torch, SAPIEN and the policy import
+        from vista_mani.eval.ray_start import start_early
 
-    return cli(args)
+        start_early(args.workers)
+    try:
+        from vista_mani.eval.run.evaluate import cli
+
+        return cli(args)
+    finally:
+        if early:  # stopped before the backend claimed it (bad input, nothing to run)
+            from vista_mani.eval.ray_start import discard_early
+
+            discard_early()
 
 
 def cmd_merge(args: argparse.Namespace) -> int:

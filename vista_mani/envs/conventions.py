@@ -51,19 +51,45 @@ def reset_indices(env_idx, num_envs: int) -> list[int]:
     return idx
 
 
+def check_seed(seed, num_envs: int) -> None:
+    """ManiSkill's ``reset(seed=...)``: None, an int, or a list of one seed or of one per sub-env
+    (indexed by sub-env, also on a partial reset); refuse other lengths in one line."""
+    if seed is not None and np.iterable(seed) and len(list(seed)) not in (1, num_envs):
+        raise ValueError(
+            f"reset: seed has {len(list(seed))} values for num_envs={num_envs}; give an int, "
+            f"one seed, or one per sub-env (sub-env i takes seed[i], also with options['env_idx'])"
+        )
+
+
+def _env_seed(seed, i: int):
+    """Sub-env ``i``'s seed: ``seed[i]`` of a per-sub-env list, the one seed of a 1-list."""
+    if seed is None or not np.iterable(seed):
+        return seed
+    seq = list(seed)
+    if len(seq) != 1 and i >= len(seq):
+        raise ValueError(
+            f"reset: seed has {len(seq)} values, none for sub-env {i} (see check_seed)"
+        )
+    return seq[0] if len(seq) == 1 else seq[i]
+
+
 def draw_episodes(
     episodes: Sequence[dict],
     seed,
     env_indices: Sequence[int],
     stride: int,
     scenes: Sequence[str | None] | None = None,
+    num_envs: int | None = None,
 ) -> list[dict]:
     """One episode per sub-env in ``env_indices``: sub-env ``i`` draws with ``seed + i * stride``
-    (``seed`` an int, None or one seed per sub-env), among the episodes in ``scenes[k]`` where that
-    is not None (a partial reset keeps the sub-scene's apartment)."""
+    (``seed`` an int, None, one seed, or one per sub-env: see :func:`check_seed`, checked against
+    ``num_envs`` when given), among the episodes in ``scenes[k]`` where that is not None (a
+    partial reset keeps the sub-scene's apartment)."""
+    if num_envs is not None:
+        check_seed(seed, num_envs)
     out = []
     for k, i in enumerate(env_indices):
-        env_seed = seed[i] if np.iterable(seed) else seed
+        env_seed = _env_seed(seed, i)
         rng = np.random.default_rng(None if env_seed is None else int(env_seed) + stride * i)
         scene = None if scenes is None else scenes[k]
         pool = episodes if scene is None else [e for e in episodes if e["scene"] == scene]

@@ -35,16 +35,26 @@ DEPTH_SCALE = 1000.0
 """``sensor_data`` depth is int16 millimetres (ManiSkill's native format); policies get metres."""
 
 
+def _is_tensor(v: Any) -> bool:
+    return hasattr(v, "detach") and hasattr(v, "cpu")
+
+
 def _np(v: Any) -> Any:
     """A torch tensor as a numpy array (on the CPU); anything else unchanged."""
-    if hasattr(v, "detach") and hasattr(v, "cpu"):
-        return v.detach().cpu().numpy()
-    return v
+    return v.detach().cpu().numpy() if _is_tensor(v) else v
+
+
+def _ndim(v: Any) -> int:
+    """Dimensions without copying a (GPU) tensor to the host."""
+    return len(v.shape) if hasattr(v, "shape") else np.ndim(v)
 
 
 def _pick(v: Any, index: int, batched: bool) -> Any:
-    v = _np(v)
-    return np.asarray(v)[index] if batched else v
+    """Env ``index``'s value; a tensor is indexed before its copy to the host, so each env of a
+    GPU batch copies its own slice, not the whole batch."""
+    if not batched:
+        return _np(v)
+    return _np(v[index]) if _is_tensor(v) else np.asarray(v)[index]
 
 
 def _scalar(v: Any, index: int, batched: bool, kind: type) -> Any:
@@ -68,7 +78,7 @@ def _from_maniskill(obs: Mapping, index: int) -> dict[str, Any]:
     cam = obs["sensor_data"][NAV_CAMERA]
     param = obs["sensor_param"][NAV_CAMERA]
     extra = obs.get("extra", {})
-    batched = np.ndim(_np(cam["rgb"])) == 4
+    batched = _ndim(cam["rgb"]) == 4
     out: dict[str, Any] = {
         "rgb": np.asarray(_pick(cam["rgb"], index, batched)),
         "depth": _depth_metres(cam["depth"], index, batched),
@@ -93,7 +103,7 @@ def _from_maniskill(obs: Mapping, index: int) -> dict[str, Any]:
 
 
 def _from_flat(obs: Mapping, index: int) -> dict[str, Any]:
-    batched = np.ndim(_np(obs["rgb"])) == 4
+    batched = _ndim(obs["rgb"]) == 4
     out: dict[str, Any] = {}
     for k, v in obs.items():
         if k in ("horizon",):

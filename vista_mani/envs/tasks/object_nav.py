@@ -277,7 +277,12 @@ class VistaObjectNavEnv(BaseEnv):
         else:
             scenes = [self._loaded_scene_ids[i] for i in idx] if keep_scenes else None
             eps = conv.draw_episodes(
-                self.episode_set.episodes, seed, idx, self.PARALLEL_SEED_STRIDE, scenes
+                self.episode_set.episodes,
+                seed,
+                idx,
+                self.PARALLEL_SEED_STRIDE,
+                scenes,
+                self.num_envs,
             )
         if len(eps) != len(idx):
             raise ValueError(
@@ -289,6 +294,7 @@ class VistaObjectNavEnv(BaseEnv):
 
     def reset(self, seed=None, options=None):
         options = dict(options or {})
+        conv.check_seed(seed, self.num_envs)
         idx = conv.reset_indices(options.get("env_idx"), self.num_envs)
         partial = sorted(idx) != list(range(self.num_envs))
         eps = self._episodes_for_reset(seed, options, idx, keep_scenes=partial)
@@ -353,15 +359,19 @@ class VistaObjectNavEnv(BaseEnv):
         n = self.num_envs
         self._states = conv.replace_at(self._states or [None] * n, idx, states)
         self._followers = conv.replace_at(self._followers or [None] * n, idx, followers)
-        self._teleport()
+        self._teleport(None if sorted(idx) == list(range(n)) else idx)
         self._pending = None
 
     # ------------------------------------------------------------------- step
-    def _teleport(self):
+    def _teleport(self, env_idx: list[int] | None = None):
+        """Set the agents' joints to their poses: all sub-envs, or only ``env_idx`` on a partial
+        reset, where ManiSkill's GPU setters write just the rows of the scene's reset mask, in
+        ascending sub-env order (``Articulation.qpos``'s setter), so they take only those rows."""
+        rows = range(len(self._states)) if env_idx is None else sorted(env_idx)
         q = torch.tensor(
             [
                 [s.pose.x, s.pose.y, math.radians(s.pose.yaw), math.radians(s.pose.horizon)]
-                for s in self._states
+                for s in (self._states[i] for i in rows)
             ],
             dtype=torch.float32,
             device=self.device,
@@ -445,8 +455,9 @@ class VistaObjectNavEnv(BaseEnv):
     def evaluate(self) -> dict[str, Any]:
         self._frame = self._render()
         out = {k: [] for k in INFO_KEYS}
-        for i, s in enumerate(self._states):
-            pixels = int((self._frame["segmentation"][i] == s.target_index + 1).sum().item())
+        # every sub-env's target pixel count in one device -> host copy (not one sync per env)
+        counts = self._target_mask(self._frame["segmentation"]).sum((1, 2)).tolist()
+        for s, pixels in zip(self._states, counts, strict=True):
             in_view = pixels >= self.min_target_pixels
             hd = s.geom.horizontal_distance(s.target_index, s.pose.x, s.pose.y)
             visible = in_view and s.geom.line_of_sight(s.target_index, self._eye(s))
@@ -532,13 +543,14 @@ class VistaObjectNavEnv(BaseEnv):
     def oracle_actions(self, info: dict) -> list[int]:
         """The shortest-path follower's next action per env (privileged)."""
         acts = []
-        for i, (s, fol) in enumerate(zip(self._states, self._followers, strict=False)):
+        # compared on the tensors (float32, as per element before), then one copy to the host
+        seen = (
+            info["target_visible"] & (info["horizontal_distance"] < self.preset.success_distance)
+        ).tolist()
+        for s, fol, visible in zip(self._states, self._followers, seen, strict=False):
             if s.stopped:
                 acts.append(STOP)
                 continue
-            visible = bool(info["target_visible"][i]) and bool(
-                info["horizontal_distance"][i] < self.preset.success_distance
-            )
             acts.append(fol.act(s.follower_goal(self.preset), s.pose, visible))
         return acts
 

@@ -5,12 +5,15 @@ batched policy contract is in :mod:`vista_mani.agents.api`). Per round :meth:`Ba
 asks every running slot for its observation, gets the actions (one ``act_batch(policies,
 observations)`` call when the policy class has it, else ``act`` per slot), steps the envs and hands
 back the records of the episodes that ended; a free slot takes the next episode of the worker's
-schedule (:meth:`BatchDriver.start`). A slot's episode goes exactly as it would alone, so its record
-is the unbatched one (only ``wall_time_s`` differs: the slot shares the process with the others).
+schedule (:meth:`BatchDriver.start`), which begins at the next round's start, together with the
+others started since. A slot's episode goes exactly as it would alone, so its record is the
+unbatched one (only ``wall_time_s`` differs: the slot shares the process with the others).
 
 The envs: without CUDA each slot has its own env (``num_envs=1``, :class:`OwnEnvs`); when SAPIEN
 finds CUDA (and the env is a vista-mani one) one env with ``num_envs=N`` holds the slots as
-ManiSkill GPU sub-scenes (:class:`SharedEnv`; untested: no machine here has CUDA).
+ManiSkill GPU sub-scenes (:class:`SharedEnv`, run only through a stand-in so far: no machine here
+has CUDA). Its episodes start in waves, one full reset for up to N jobs, since a partial reset
+cannot change a sub-scene's apartment (see :class:`SharedEnv`).
 
 Failures: an exception in ``act_batch`` (or a wrong number of actions) ends every episode of that
 batch as an error; an exception in one slot's ``act``, ``reset`` or env step ends that slot's
@@ -20,11 +23,11 @@ episode only, as without batching.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from vista_mani.agents.api import batch_method
-from vista_mani.eval.run.config import WorkerSetup
+from vista_mani.eval.run.config import WorkerSetup, episode_seed
 from vista_mani.eval.run.loop import EpisodeRunner, Progress, short_traceback
 from vista_mani.eval.run.records import EpisodeRecord
 from vista_mani.eval.run.schedule import Job
@@ -33,8 +36,14 @@ from vista_mani.eval.run.schedule import Job
 class OwnEnvs:
     """Every slot steps its own env (the CPU path: N envs of ``num_envs=1`` in this process)."""
 
+    waves = False
+    """A free slot takes an episode at once (each slot resets its own env)."""
+
     def views(self, n: int) -> list[Any]:
         return [None] * n  # each runner makes its own env
+
+    def begin(self, starting: dict[int, Job]) -> None:
+        pass  # each runner resets its own env in EpisodeRunner.begin
 
     def step(self, runners: Sequence[EpisodeRunner], actions: dict[int, int]) -> None:
         for slot, idx in actions.items():
@@ -44,20 +53,30 @@ class OwnEnvs:
         pass
 
 
+def to_host(tree: Any) -> Any:
+    """Tensors (on the GPU too) as numpy arrays, nested dicts kept: the batch's one device ->
+    host copy per reset or step, which every slot then reads its row of."""
+    if isinstance(tree, Mapping):
+        return {k: to_host(v) for k, v in tree.items()}
+    if hasattr(tree, "detach") and hasattr(tree, "cpu"):
+        return tree.detach().cpu().numpy()
+    return tree
+
+
 class _SubEnv:
-    """Slot ``i``'s view of a :class:`SharedEnv`: ``reset`` resets sub-env ``i`` only."""
+    """Slot ``i``'s view of a :class:`SharedEnv`: ``reset`` hands out sub-env ``i``'s part of the
+    wave's reset (:meth:`SharedEnv.begin`), which already put the slot's episode there."""
 
     def __init__(self, shared: SharedEnv, i: int) -> None:
         self.shared, self.i = shared, i
 
     def reset(self, seed: int, options: dict) -> tuple[Any, dict]:
-        import torch
-
-        env = self.shared.env
-        obs, info = env.reset(
-            seed=[seed],
-            options={"env_idx": torch.tensor([self.i]), "episode": [options["episode"]]},
-        )
+        ep, result = self.shared.wave.pop(self.i, (None, None))
+        if ep is None or options.get("episode") is not ep:
+            raise RuntimeError(f"sub-env {self.i} was not reset to this episode (SharedEnv.begin)")
+        if isinstance(result, BaseException):
+            raise result
+        obs, info = result
         return obs, self.shared.slice_info(info, self.i)
 
     def step(self, idx: int) -> Any:
@@ -70,20 +89,40 @@ class _SubEnv:
 class SharedEnv:
     """One env with ``num_envs=N``: slot ``i`` is sub-env ``i`` (ManiSkill GPU sub-scenes).
 
-    UNTESTED (no CUDA machine here). It needs of the env: ``reset(seed=[s], options={"env_idx":
-    tensor([i]), "episode": [ep]})`` resets sub-env ``i`` alone to ``ep``; a step takes one action
-    per sub-env; ``episode_states[i].stopped`` makes a step leave sub-env ``i`` alone (how the
-    vista-mani envs treat a stopped agent). Sub-envs with no action this round (an invalid action,
-    no episode) are held that way for the step, so they do not move; their observation is not
-    read."""
+    Episodes start in waves (:attr:`waves`): a partial reset cannot rebuild one sub-scene (the
+    vista-mani envs refuse an episode in another apartment than the sub-env has), so a slot that
+    frees up waits until every slot is free; then one full reset (``seed``: one per sub-env,
+    ``options["episode"]``: one per sub-env) starts the next up to N jobs, reconfiguring when the
+    scenes change (the scene scheduler hands out jobs scene by scene, so a wave mostly holds one
+    or two scenes). A sub-env without a job in the wave replays the wave's first episode, held
+    still. Each episode thus starts from the state it has alone and the sub-envs never interact:
+    its record does not depend on the batching. The price: a wave lasts as long as its longest
+    episode (the alternative, giving a freed slot a job in its sub-env's scene, needs the caller
+    to pick jobs by slot).
 
-    def __init__(self, setup: WorkerSetup, n: int) -> None:
+    UNTESTED on a GPU (no CUDA machine here; tests/test_gpu_batch_paths.py drives it through a
+    stand-in). It needs of the env: a full ``reset(seed=[s_0..s_N-1], options={"episode":
+    [ep_0..ep_N-1]})``; a step takes one action per sub-env; ``episode_states[i].stopped`` makes a
+    step leave sub-env ``i`` alone (how the vista-mani envs treat a stopped agent). Sub-envs with
+    no action this round (an invalid action, an ended episode, no episode) are held that way for
+    the step, so they do not move; their observation is not read. Observations and infos come to
+    the host once per reset or step (:func:`to_host`), not once per slot."""
+
+    waves = True
+
+    def __init__(self, setup: WorkerSetup, n: int, env: Any = None) -> None:
+        self.n, self.setup = n, setup
+        self.wave: dict[int, tuple[dict, Any]] = {}
+        """slot -> (its episode, (obs, info) of the wave's reset or the exception it raised)."""
+        self.env = env if env is not None else self._make(setup, n)
+
+    @staticmethod
+    def _make(setup: WorkerSetup, n: int) -> Any:
         import gymnasium as gym
 
         import vista_mani.envs  # noqa: F401  (registers the environments)
 
-        self.n = n
-        self.env = gym.make(
+        return gym.make(
             setup.env_id,
             num_envs=n,
             preset=setup.preset_name,
@@ -96,6 +135,19 @@ class SharedEnv:
 
     def views(self, n: int) -> list[Any]:
         return [_SubEnv(self, i) for i in range(n)]
+
+    def begin(self, starting: dict[int, Job]) -> None:
+        """Reset every sub-env at once for the wave ``starting`` ({slot: job}); the slots'
+        ``EpisodeRunner.begin`` then read their part (a failed reset fails each of them)."""
+        fill = starting[min(starting)][1]
+        eps = [starting[i][1] if i in starting else fill for i in range(self.n)]
+        seeds = [episode_seed(self.setup.base_seed, str(e["id"])) for e in eps]
+        try:
+            obs, info = self.env.reset(seed=seeds, options={"episode": eps})
+            result: Any = (to_host(obs), to_host(info))
+        except Exception as e:  # each slot's EpisodeRunner.begin records it as its reset's
+            result = e
+        self.wave = {i: (starting[i][1], result) for i in starting}
 
     def slice_info(self, info: dict, i: int) -> dict:
         out = {}
@@ -117,6 +169,7 @@ class SharedEnv:
         acts = torch.tensor([actions.get(i, STOP) for i in range(self.n)])
         try:
             obs, _, _, _, info = self.env.step(acts)
+            obs, info = to_host(obs), to_host(info)
         except Exception as e:
             for slot in actions:
                 runners[slot].stepped(None, None, e)
@@ -172,9 +225,9 @@ class BatchDriver:
         self.act_batch = batch_method(setup.agent, type(self.runners[0].policy))
         self._catch = self.runners[0]._catch
         self.jobs: dict[int, Job] = {}
-        """The episode each busy slot runs."""
-        self._abandoned: list[EpisodeRecord] = []
-        """Records of episodes whose start failed in the bookkeeping (handed out next round)."""
+        """The episode each busy slot runs (or starts next round)."""
+        self._starting: list[int] = []
+        """Slots given a job since the last round: they begin at the next round's start."""
 
     def close(self) -> None:
         for r in self.runners:
@@ -182,23 +235,42 @@ class BatchDriver:
         self.envs.close()
 
     def free_slot(self) -> int | None:
-        """A slot without an episode, or None when all are busy."""
+        """A slot without an episode, or None when all are busy (with :attr:`SharedEnv.waves`:
+        also while any episode of the running wave runs)."""
+        if self.envs.waves and any(s not in self._starting for s in self.jobs):
+            return None
         return next((i for i in range(len(self.runners)) if i not in self.jobs), None)
 
     def idle(self) -> bool:
         return not self.jobs
 
     def start(self, job: Job) -> None:
-        """Begin ``job`` = (episode index, episode) in a free slot."""
+        """Give ``job`` = (episode index, episode) to a free slot; it begins with the next
+        :meth:`round`, together with the other jobs started since (one batched reset for all)."""
         slot = self.free_slot()
         if slot is None:
             raise RuntimeError("BatchDriver.start: every slot is busy")
         self.jobs[slot] = job
-        index, ep = job
+        self._starting.append(slot)
+
+    def _begin_started(self) -> list[EpisodeRecord]:
+        """Begin the jobs given since the last round; the records of those whose start failed in
+        the bookkeeping."""
+        starting = {s: self.jobs[s] for s in self._starting}
+        self._starting = []
+        if not starting:
+            return []
         try:
-            self.runners[slot].begin(ep, index)
+            self.envs.begin(starting)
         except self._catch as e:
-            self._abandoned.append(self._abandon(slot, e))
+            return [self._abandon(slot, e) for slot in starting]
+        done = []
+        for slot, (index, ep) in starting.items():
+            try:
+                self.runners[slot].begin(ep, index)
+            except self._catch as e:
+                done.append(self._abandon(slot, e))
+        return done
 
     def _abandon(self, slot: int, e: BaseException) -> EpisodeRecord:
         index, ep = self.jobs.pop(slot)
@@ -206,7 +278,7 @@ class BatchDriver:
 
     def round(self) -> list[EpisodeRecord]:
         """One step of every running slot; the records of the episodes that ended (any order)."""
-        done, self._abandoned = self._abandoned, []
+        done = self._begin_started()
         acting: dict[int, dict] = {}
         for slot in sorted(self.jobs):
             try:

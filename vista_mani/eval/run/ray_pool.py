@@ -22,7 +22,6 @@ started (``num_cpus=n_workers``) and shut down at the end; with one, the run joi
 
 from __future__ import annotations
 
-import logging
 import os
 import signal
 import socket
@@ -33,6 +32,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from vista_mani.eval.ray_start import QUIET, claim_early, ray_environment, start_local_ray
 from vista_mani.eval.run.config import EvalConfigError, WorkerSetup, WorkerStartError
 from vista_mani.eval.run.loop import EpisodeRunner, crash_record, short_traceback
 from vista_mani.eval.run.pool import (
@@ -43,7 +43,6 @@ from vista_mani.eval.run.pool import (
     peak_rss_mb,
     rss_mb,
 )
-from vista_mani.eval.run.ray_local import start_local_ray
 from vista_mani.eval.run.records import EpisodeRecord
 from vista_mani.eval.run.schedule import Job, SceneScheduler
 from vista_mani.eval.run.trajectory import Trajectory
@@ -144,16 +143,14 @@ def init_ray(address: str | None, n_workers: int) -> bool:
     down). Usage statistics stay off unless ``RAY_USAGE_STATS_ENABLED`` says otherwise."""
     import ray
 
+    if address is None and claim_early(n_workers):  # started while the CLI imported the rest
+        return True
     if ray.is_initialized():
         return False
     if address is not None:
         check_ray_address(address)
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    # Ray starts its workers at nice 15 (to favour its own daemons); beside any other busy
-    # process they then get a few percent of a core: 16 oracle episodes took 5.5x the local
-    # backend's time with three busy loops on this 2-core machine. Workers here do the work.
-    os.environ.setdefault("RAY_worker_niceness", "0")
-    quiet = dict(include_dashboard=False, logging_level=logging.WARNING, log_to_driver=True)
+    ray_environment()
+    quiet = dict(QUIET)
     main = threading.current_thread() is threading.main_thread()
     sigterm = signal.getsignal(signal.SIGTERM) if main else None
     try:

@@ -10,19 +10,27 @@ from typing import Any
 import numpy as np
 
 
+def _host(v: Any) -> np.ndarray:
+    """``v`` as a numpy array; a torch tensor (on the GPU too: a batched env's info) copied to
+    the host first, which ``np.asarray`` alone refuses for a CUDA tensor."""
+    if hasattr(v, "detach") and hasattr(v, "cpu"):
+        v = v.detach().cpu().numpy()
+    return np.asarray(v)
+
+
 def info_scalar(info: Mapping[str, Any], key: str, default: Any = None) -> Any:
     """``info[key]`` as a python scalar; ``default`` when missing (``KeyError`` without a default)."""
     if key not in info:
         if default is None:
             raise KeyError(f"env info has no {key!r}")
         return default
-    v = np.asarray(info[key]).reshape(-1)
+    v = _host(info[key]).reshape(-1)
     return v[0].item() if v.size else default
 
 
 def info_pose(info: Mapping[str, Any]) -> list[float]:
     """``info["agent_pose"]`` as [x, y, z, yaw_deg, horizon_deg], rounded to 6 decimals."""
-    p = np.asarray(info["agent_pose"], dtype=np.float64).reshape(-1)
+    p = np.asarray(_host(info["agent_pose"]), dtype=np.float64).reshape(-1)
     if p.size != 5:
         raise ValueError(f"info['agent_pose'] must have 5 values [x,y,z,yaw,horizon], got {p.size}")
     return [round(float(v), 6) for v in p]
