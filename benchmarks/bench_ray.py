@@ -75,10 +75,15 @@ def main() -> None:
             flush=True,
         )
         runs.append([{k: v for k, v in r.items() if k != "wall_time_s"} for r in recs])
+    verdict(runs, wall, args.rounds)
+
+
+def verdict(runs: list[list[dict]], wall: dict[str, float], rounds: int) -> None:
+    """Print the equality check, the wall times and the last-line ratio; exit 1 if records differ."""
     equal = all(run == runs[0] for run in runs)
     sr = sum(bool(r["success"]) for r in runs[0]) / max(1, len(runs[0]))
     print(f"records equal (timing aside): {equal}; oracle SR {sr:.3f}")
-    print(f"wall: local {wall['local']:.1f} s, ray {wall['ray']:.1f} s ({args.rounds} round(s))")
+    print(f"wall: local {wall['local']:.1f} s, ray {wall['ray']:.1f} s ({rounds} round(s))")
     print(f"ray_vs_local_wall_ratio: {wall['ray'] / wall['local']:.3f}")
     if not equal:
         raise SystemExit("records differ between the local and the Ray backend")
@@ -112,13 +117,7 @@ def cli_mode(args: argparse.Namespace) -> None:
                 flush=True,
             )
             runs.append(recs)
-    equal = all(run == runs[0] for run in runs)
-    sr = sum(bool(r["success"]) for r in runs[0]) / max(1, len(runs[0]))
-    print(f"records equal (timing aside): {equal}; oracle SR {sr:.3f}")
-    print(f"wall: local {wall['local']:.1f} s, ray {wall['ray']:.1f} s ({args.rounds} round(s))")
-    print(f"ray_vs_local_wall_ratio: {wall['ray'] / wall['local']:.3f}")
-    if not equal:
-        raise SystemExit("records differ between the local and the Ray backend")
+    verdict(runs, wall, args.rounds)
 
 
 if __name__ == "__main__":
