@@ -113,7 +113,8 @@ def test_policy_observation_picks_the_sub_env():
 
 
 def test_policy_observation_without_privileged_or_sensor_keys():
-    from vista_mani.envs.observation import PRIVILEGED_OBS_KEYS, SENSOR_KEYS, policy_observation
+    from vista_mani.agents.api import PRIVILEGED_KEYS, SENSOR_KEYS
+    from vista_mani.envs.observation import policy_observation
 
     obs, _ = _raw(n=1)
     for k in ("agent_pose", "oracle_action", "gps_compass", "last_action_success"):
@@ -121,7 +122,7 @@ def test_policy_observation_without_privileged_or_sensor_keys():
     del obs["sensor_data"]["nav_cam"]["segmentation"], obs["sensor_data"]["nav_cam"]["target_mask"]
     got = policy_observation(obs)
     assert set(got) == {"rgb", "depth", "intrinsics", "camera_pose", "horizon"}
-    assert not set(got) & set(PRIVILEGED_OBS_KEYS + SENSOR_KEYS)
+    assert not set(got) & set(PRIVILEGED_KEYS + SENSOR_KEYS)
 
 
 def test_depth_in_metres_is_the_envs_division_bit_for_bit():

@@ -22,15 +22,6 @@ from vista_mani.envs.actions import AgentPose
 
 NAV_CAMERA = "nav_cam"
 """The uid of the navigation camera in ``sensor_data`` / ``sensor_param``."""
-SENSOR_KEYS: tuple[str, ...] = ("gps_compass", "last_action_success")
-"""Non-privileged sensors beyond the camera (a policy opts into each)."""
-PRIVILEGED_OBS_KEYS: tuple[str, ...] = (
-    "segmentation",
-    "target_mask",
-    "agent_pose",
-    "oracle_action",
-)
-"""The keys only a privileged env gives."""
 DEPTH_SCALE = 1000.0
 """``sensor_data`` depth is int16 millimetres (ManiSkill's native format); policies get metres."""
 

@@ -75,6 +75,10 @@ class _NoSigtermWarning(logging.Filter):
         return not str(record.msg).startswith("SIGTERM handler is not set")
 
 
+_NO_SIGTERM_WARNING = _NoSigtermWarning()
+"""One instance, so that repeated early starts add the filter once."""
+
+
 class _EarlyStart:
     """A local instance being started in a thread; :meth:`join` re-raises its error."""
 
@@ -89,7 +93,7 @@ class _EarlyStart:
     def _run(self) -> None:
         # ray.init outside the main thread skips its SIGTERM handler (the runner keeps its own,
         # a resumable stop) and warns about it; that warning says nothing to a user
-        logging.getLogger("ray._private.worker").addFilter(_NoSigtermWarning())
+        logging.getLogger("ray._private.worker").addFilter(_NO_SIGTERM_WARNING)
         try:
             start_local_ray(self.num_cpus, **QUIET)
         except BaseException as e:  # handed to whoever joins

@@ -28,7 +28,7 @@ from typing import Any
 
 from vista_mani.agents.api import batch_method
 from vista_mani.eval.run.config import WorkerSetup, episode_seed
-from vista_mani.eval.run.loop import EpisodeRunner, Progress, short_traceback
+from vista_mani.eval.run.loop import EpisodeRunner, Progress, make_env, short_traceback
 from vista_mani.eval.run.records import EpisodeRecord
 from vista_mani.eval.run.schedule import Job
 
@@ -114,24 +114,7 @@ class SharedEnv:
         self.n, self.setup = n, setup
         self.wave: dict[int, tuple[dict, Any]] = {}
         """slot -> (its episode, (obs, info) of the wave's reset or the exception it raised)."""
-        self.env = env if env is not None else self._make(setup, n)
-
-    @staticmethod
-    def _make(setup: WorkerSetup, n: int) -> Any:
-        import gymnasium as gym
-
-        import vista_mani.envs  # noqa: F401  (registers the environments)
-
-        return gym.make(
-            setup.env_id,
-            num_envs=n,
-            preset=setup.preset_name,
-            split=setup.split,
-            privileged=setup.privileged,
-            width=setup.width,
-            height=setup.height,
-            **({"episodes": list(setup.env_episodes)} if setup.env_episodes else {}),
-        )
+        self.env = env if env is not None else make_env(setup, num_envs=n)
 
     def views(self, n: int) -> list[Any]:
         return [_SubEnv(self, i) for i in range(n)]

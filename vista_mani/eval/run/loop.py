@@ -88,8 +88,9 @@ def _accepts_episodes(env_id: str) -> bool:
         return False
 
 
-def make_env(setup: WorkerSetup) -> Any:
-    """``gym.make`` the setup's environment (ManiSkill envs wrapped in ``CPUGymWrapper``).
+def make_env(setup: WorkerSetup, num_envs: int | None = None) -> Any:
+    """``gym.make`` the setup's environment (ManiSkill envs wrapped in ``CPUGymWrapper``); with
+    ``num_envs`` the batched env of that many GPU sub-scenes, unwrapped (the batch driver's).
 
     With ``setup.env_episodes`` (``--dataset-root`` / ``--episodes-file``) an env that takes
     ``episodes=`` is built with them, so it never reads the packaged split of ``setup.split``
@@ -98,7 +99,7 @@ def make_env(setup: WorkerSetup) -> Any:
 
     if ":" not in setup.env_id:
         import vista_mani.envs  # noqa: F401  (registers VistaObjectNav-v1)
-    kwargs: dict[str, Any] = {}
+    kwargs: dict[str, Any] = {} if num_envs is None else {"num_envs": int(num_envs)}
     if setup.env_episodes and ":" not in setup.env_id and _accepts_episodes(setup.env_id):
         kwargs["episodes"] = list(setup.env_episodes)
     env = gym.make(
@@ -110,7 +111,7 @@ def make_env(setup: WorkerSetup) -> Any:
         height=setup.height,
         **kwargs,
     )
-    if _is_maniskill_env(env):
+    if num_envs is None and _is_maniskill_env(env):
         from mani_skill.utils.wrappers import CPUGymWrapper
 
         env = CPUGymWrapper(env)
