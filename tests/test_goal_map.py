@@ -169,6 +169,30 @@ def test_verify_needs_a_confirmed_instance_close_and_large(room):
     assert strict.verify(sid, ev, Pose2D(0.2, 0.0, 0.0))
 
 
+def test_stop_quantile_ignores_a_mask_that_bleeds_onto_the_nearer_floor(room):
+    """At 1.1 m from the box, a mask that also covers the floor in front of it (0.89-1.1 m) puts its
+    nearest point inside ``stop_distance``; the median of its points does not, so with
+    ``stop_quantile`` 0.5 the agent must come closer, where the box itself verifies."""
+    results = {}
+    for q in (0.0, 0.5):
+        g = GoalMap(GoalMapConfig(stop_quantile=q))
+        for t, yaw in enumerate((0.0, 30.0)):
+            _frame(g, room, 0.2, 0.0, yaw, step=t)
+        (inst,) = g.targets()
+        m = room.observation(-0.1, 0.0, 0.0)["target_mask"]
+        rr, cc = np.nonzero(m)
+        bleed = m.copy()
+        bleed[rr.max() + 1 :, cc.min() : cc.max() + 1] = True
+        ev = _frame(g, room, -0.1, 0.0, 0.0, mask=bleed, step=2)
+        assert ev.instance_nearest[inst.id] < 0.95
+        far = g.verify(inst.id, ev, Pose2D(-0.1, 0.0, 0.0))
+        ev = _frame(g, room, 0.2, 0.0, 0.0, step=3)
+        results[q] = (far, g.verify(inst.id, ev, Pose2D(0.2, 0.0, 0.0)))
+    assert results == {0.0: (True, True), 0.5: (False, True)}
+    with pytest.raises(GoalMapError, match="stop_quantile=1.5"):
+        GoalMapConfig(stop_quantile=1.5)
+
+
 def test_config_errors_name_the_field():
     with pytest.raises(GoalMapError, match="cell_size=0.0"):
         GoalMapConfig(cell_size=0.0)

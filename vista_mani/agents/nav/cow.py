@@ -154,7 +154,7 @@ class CowPolicy(BasePolicy):
     a scorer with ``reset(goal, task)`` / ``observe(observation, pose, occupancy)`` gets those
     calls per episode / per step),
     ``localizer_path`` (model path for localizers that load one), ``spin_steps``,
-    ``explore_horizon``, ``approach_distance``, ``stop_distance``, ``min_stop_pixels``,
+    ``explore_horizon``, ``approach_distance``, ``stop_distance``, ``stop_quantile``, ``min_stop_pixels``,
     ``min_target_pixels``, ``cell_size``, ``inflation``; the goal map's (:class:`GoalMapConfig`):
     ``goal_cell_size``, ``hit_logodds``, ``miss_logodds``, ``miss_range``, ``merge_radius``,
     ``confirm_frames``, ``consistent_frames``, ``max_verify_attempts``; ``min_stop_share``,
@@ -173,6 +173,7 @@ class CowPolicy(BasePolicy):
         explore_horizon: float = 0.0,
         approach_distance: float = 0.8,
         stop_distance: float = 0.95,
+        stop_quantile: float = 0.0,
         min_stop_pixels: int = 12,
         min_target_pixels: int = 1,
         cell_size: float = 0.05,
@@ -228,6 +229,7 @@ class CowPolicy(BasePolicy):
                 verify_min_pixels=int(min_stop_pixels),
                 verify_min_share=float(min_stop_share),
                 stop_distance=float(stop_distance),
+                stop_quantile=float(stop_quantile),
             )
         except GoalMapError as e:
             raise PolicyOptionError(f"goal-map option: {e}") from e

@@ -111,6 +111,9 @@ class GoalMapConfig:
     """The close look also needs this detected share of the surface seen in the instance's cells
     (a close goal fills its cells; a blob on a large surface does not)."""
     stop_distance: float = 0.95
+    stop_quantile: float = 0.0
+    """The close look's distance is this quantile of its detected points' distances (0 = the
+    nearest; a mask that bleeds onto the nearer edge of the furniture makes that too near)."""
     max_verify_attempts: int = 6
     resurrect_frames: int = 2
     resurrect_viewpoints: int = 2
@@ -134,6 +137,7 @@ class GoalMapConfig:
             ("logodds_min", self.logodds_min <= 0, "<= 0"),
             ("cell_logodds", 0 < self.cell_logodds <= self.logodds_max, "in (0, logodds_max]"),
             ("min_height", self.min_height < self.max_height, "< max_height"),
+            ("stop_quantile", 0.0 <= self.stop_quantile <= 1.0, "in [0, 1]"),
         )
         for name, ok, rule in checks:
             if not ok:
@@ -276,7 +280,7 @@ class GoalMap:
     def verify(self, instance_id: int, evidence: FrameEvidence, pose: Pose2D) -> bool:
         """The close look: the instance is confirmed, this frame has >= ``verify_min_pixels`` of
         its detected pixels, covering >= ``verify_min_share`` of the surface seen in its cells, and
-        the nearest of them is < ``stop_distance`` from ``pose``."""
+        their ``stop_quantile`` distance (0: the nearest) is < ``stop_distance`` from ``pose``."""
         inst = self._instances.get(instance_id)
         if inst is None or inst.state != CONFIRMED:
             return False
@@ -286,8 +290,8 @@ class GoalMap:
         if evidence.instance_share.get(instance_id, 0.0) < self.config.verify_min_share:
             return False
         pts = evidence.points[sel]
-        d = float(np.min(np.hypot(pts[:, 0] - pose.x, pts[:, 1] - pose.y)))
-        return d < self.config.stop_distance
+        d = np.hypot(pts[:, 0] - pose.x, pts[:, 1] - pose.y)
+        return float(np.quantile(d, self.config.stop_quantile)) < self.config.stop_distance
 
     # -------------------------------------------------------------- decisions
     def reject(self, instance_id: int) -> None:
@@ -421,10 +425,8 @@ class GoalMap:
         dist = np.hypot(pts[:, 0] - pose.x, pts[:, 1] - pose.y)
         for rid in np.unique(owner[owner > 0]).tolist():
             sel = owner == rid
-            if (
-                np.count_nonzero(sel) < cfg.verify_min_pixels
-                or dist[sel].min() >= cfg.stop_distance
-            ):
+            near = dist[sel].min() < cfg.stop_distance
+            if np.count_nonzero(sel) < cfg.verify_min_pixels or not near:
                 continue
             inst = self._rejected[rid]
             inst.close_views_since_reject += 1
