@@ -24,6 +24,12 @@ HOLDOUT_EVERY = 10
 def heldout_objectnav_ids(per_apartment: int = 8, every: int = HOLDOUT_EVERY) -> list[str]:
     """The held-out train ObjectNav episode ids (see the module docstring), in a fixed order."""
     eps = load_split("train").episodes
+    n_cats = len({e["object_type"] for e in eps})
+    if not 1 <= per_apartment <= n_cats:
+        raise ValueError(
+            f"per_apartment={per_apartment}: must be in [1, {n_cats}] (one episode per category "
+            "and apartment; more would repeat episodes)"
+        )
     scenes = sorted({e["scene"] for e in eps})
     held = [s for i, s in enumerate(scenes) if i % every == 0]
     cats = sorted({e["object_type"] for e in eps})
@@ -43,7 +49,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--per-apartment", type=int, default=8)
     args = p.parse_args(argv)
-    print(" ".join(heldout_objectnav_ids(args.per_apartment)))
+    try:
+        ids = heldout_objectnav_ids(args.per_apartment)
+    except ValueError as e:
+        p.error(str(e))
+    print(" ".join(ids))
     return 0
 
 

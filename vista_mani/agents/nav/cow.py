@@ -17,10 +17,13 @@ Per step:
    seen in its cells; off by default: a small object on a large table covers < 0.1 of its cells'
    surface even in a perfect mask, which cost ``gt`` 2 of 180 val episodes -- a val run informed
    this default, see docs/baselines.md; on train episodes 0-35 0.2 had turned one wrong Stop of the
-   learned localizer into a success), the nearest of them < ``stop_distance`` horizontally from the
-   agent (success needs Stop, < 1.0 m to the target's surface and the target in view; the visible
-   points are never nearer than the surface, so the estimate errs on the safe side). An unconfirmed
-   candidate never triggers Stop;
+   learned localizer into a success), the median of their horizontal distances from the agent
+   (``stop_quantile`` 0.5) < ``stop_distance`` (success needs Stop, < 1.0 m to the target's surface
+   and the target in view). Not the nearest point: a learned mask that bleeds onto the floor or the
+   furniture edge in front of the goal made the nearest too near, and two of 72 held-out TRAIN
+   episodes stopped at 1.1-1.3 m from the goal's centre; the median turned both into successes and
+   cost none (SR 69.4 -> 72.2, ``python -m vista_mani.offline.heldout --per-apartment 12``). An
+   unconfirmed candidate never triggers Stop;
 4. otherwise, go for a confirmed instance (the current one while it lasts, else the strongest),
    or, with ``approach_candidates``, for a candidate (approaching it is how it gets the second
    view that confirms or the negative evidence that erases it): drive to a cell within
@@ -173,7 +176,7 @@ class CowPolicy(BasePolicy):
         explore_horizon: float = 0.0,
         approach_distance: float = 0.8,
         stop_distance: float = 0.95,
-        stop_quantile: float = 0.0,
+        stop_quantile: float = 0.5,
         min_stop_pixels: int = 12,
         min_target_pixels: int = 1,
         cell_size: float = 0.05,
