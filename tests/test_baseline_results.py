@@ -50,3 +50,26 @@ def test_paths_enable_the_clip_rows():
     assert bls["cow_clip_grad"].needs is None
     assert bls["cow_clip_grad"].options == {"localizer": "clip_grad", "localizer_path": "/m/clip"}
     assert bls["cow_owl"].needs == "--owl-path"
+
+
+def test_provenance_names_each_runs_commit_and_warns_when_they_differ(tmp_path):
+    from vista_mani.eval.pages.runs import PageAgent, provenance_lines
+
+    a, b = PageAgent("cow_a", "A", "cow"), PageAgent("cow_b", "B", "cow")
+
+    def run(agent, commit):
+        d = tmp_path / agent.slug / "val"
+        d.mkdir(parents=True)
+        (d / "run.json").write_text(json.dumps({"identity": {"git_commit": commit}}))
+        (d / "episodes.jsonl").write_text(
+            json.dumps({"episode_id": "e0", "episode_index": 0}) + "\n"
+        )
+
+    run(a, "1" * 40)
+    one = provenance_lines(tmp_path, [(a, "val")])
+    assert "| `1111111111` | `cow_a/val` |" in one
+    assert not any("different commits" in ln for ln in one)
+    run(b, "2" * 40)
+    two = "\n".join(provenance_lines(tmp_path, [(a, "val"), (b, "val"), (a, "hidden")]))
+    assert "measured at 2 different commits" in two and "`cow_b/val`" in two
+    assert "cow_a/hidden" not in two  # a run that does not exist is not listed

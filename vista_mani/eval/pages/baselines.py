@@ -24,7 +24,13 @@ import sys
 from pathlib import Path
 
 from vista_mani.envs.scenes.splits import LANG_SPLITS
-from vista_mani.eval.pages.runs import PageAgent, check_only, evaluate_run, read_summary
+from vista_mani.eval.pages.runs import (
+    PageAgent,
+    check_only,
+    evaluate_run,
+    provenance_lines,
+    read_summary,
+)
 from vista_mani.eval.pages.tables import (
     format_ci,
     format_percent,
@@ -216,6 +222,8 @@ def build_markdown(runs: Path, bls: list[PageAgent], on_n: int, lang_n: int) -> 
         "procedural ManiSkill apartments with the localizers available offline here.",
         "",
     ]
+    splits = [split for _, split, _ in _splits(on_n, lang_n)]
+    lines += provenance_lines(runs, ((b, split) for b in ran for split in splits))
     return "\n".join(lines)
 
 

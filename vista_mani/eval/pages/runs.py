@@ -72,3 +72,34 @@ def check_only(only: Iterable[str] | None, known: set[str]) -> None:
     bad = [s for s in only or () if s not in known]
     if bad:
         raise SystemExit(f"--only: unknown agent slug(s) {bad}; known: {sorted(known)}")
+
+
+def run_commit(runs: Path, agent: PageAgent, split: str) -> str | None:
+    """The git commit the run was measured at (``run.json``), None without one."""
+    path = agent.run_dir(runs, split) / "run.json"
+    if not path.is_file():
+        return None
+    return (json.loads(path.read_text()).get("identity") or {}).get("git_commit")
+
+
+def provenance_lines(runs: Path, rows: Iterable[tuple[PageAgent, str]]) -> list[str]:
+    """A "Provenance" section: the commit of every run the page reads, and a warning when they
+    differ (a row measured before a later change does not reflect it; re-run it to compare)."""
+    by_commit: dict[str, list[str]] = {}
+    for agent, split in rows:
+        commit = run_commit(runs, agent, split)
+        if commit is not None and read_records(runs, agent, split):
+            by_commit.setdefault(commit[:10], []).append(f"`{agent.slug}/{split}`")
+    if not by_commit:
+        return []
+    lines = ["## Provenance", ""]
+    if len(by_commit) > 1:
+        lines += [
+            f"**The rows were measured at {len(by_commit)} different commits.** A row measured "
+            "at an older commit does not reflect the changes after it; compare rows of one "
+            "commit, or re-run the older ones.",
+            "",
+        ]
+    lines += ["| commit | runs |", "|---|---|"]
+    lines += [f"| `{c}` | {', '.join(names)} |" for c, names in by_commit.items()]
+    return lines + [""]

@@ -233,6 +233,7 @@ class VistaResults:
     bench_rows: list[str]  # table lines of docs/vista_speed.md, when it exists
     showcase: list[ShowcaseEpisode]
     reasoner_card: dict | None
+    run_rows: list[tuple[PageAgent, str]] = field(default_factory=list)  # for the provenance
 
 
 # ----------------------------------------------------------------------------- building
@@ -488,4 +489,5 @@ def build_results(runs: Path, plan: Plan, docs: Path) -> VistaResults:
         bench_rows=bench_rows,
         showcase=showcase_episodes(runs),
         reasoner_card=reasoner_card(),
+        run_rows=[(agent, split) for agent, _, split, _ in plan.runs()],
     )

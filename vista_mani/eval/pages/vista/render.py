@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from vista_mani.eval.pages.baselines import PUBLISHED_ROBOTHOR
+from vista_mani.eval.pages.runs import provenance_lines
 from vista_mani.eval.pages.tables import (
     format_ci,
     format_interval,
@@ -380,4 +381,5 @@ def render_markdown(results: VistaResults) -> str:
     lines += showcase_lines(results.showcase)
     lines += reasoner_lines(results.reasoner_card)
     lines += published_lines()
+    lines += provenance_lines(results.runs, results.run_rows)
     return "\n".join(lines)
