@@ -489,5 +489,6 @@ def build_results(runs: Path, plan: Plan, docs: Path) -> VistaResults:
         bench_rows=bench_rows,
         showcase=showcase_episodes(runs),
         reasoner_card=reasoner_card(),
-        run_rows=[(agent, split) for agent, _, split, _ in plan.runs()],
+        run_rows=[(agent, split) for agent, _, split, _ in plan.runs()]
+        + [(VISTA, PHRASING_SPLIT), (COW_LEARNED, PHRASING_SPLIT)],
     )
