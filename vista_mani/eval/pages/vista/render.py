@@ -114,7 +114,9 @@ VAL_INFORMED = [
     "direction instead of a band mean, after val ablation runs in which `cot=false` and "
     "`ais=false` gave trajectories identical to VISTA's;",
     "- issue 13: CoW's `min_stop_share` default went to 0 after it cost the ground-truth localizer "
-    "2 of 180 val episodes (disclosed in [baselines.md](baselines.md));",
+    "2 of 180 val episodes (disclosed in [baselines.md](baselines.md)); the stop on the median "
+    "distance of the goal's detected points (`stop_quantile` 0.5, CoW and VISTA alike) followed "
+    "a reading of val failure records and was chosen on 72 held-out train episodes (also there);",
     "- issue 14: the present design (goal-conditioned filter, alignment memory, final-goal s_t, "
     "immediate-goal dynamic mode, the reasoner over explore / approach / verify / stop) answers "
     "the issue's val observations (ablations changing 0-8 of 36 val trajectories, the filter "
