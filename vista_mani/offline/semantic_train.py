@@ -326,6 +326,13 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
     parser.add_argument("--batch", type=int, default=d.batch)
     parser.add_argument("--lr", type=float, default=d.lr)
     parser.add_argument("--eval-every", type=int, default=d.eval_every)
+    parser.add_argument(
+        "--patience",
+        type=int,
+        default=d.patience,
+        help="early stop after this many evaluations without a held-out gain (raise it when a "
+        "--resume with more --steps restarts the cosine schedule: the IoU dips first)",
+    )
     parser.add_argument("--time-limit-min", type=float, default=d.time_limit_min)
     parser.add_argument("--stop-at", type=int, default=d.stop_at)
     parser.add_argument("--threads", type=int, default=d.threads)
@@ -345,6 +352,7 @@ def train_cli(args: argparse.Namespace) -> int:
         batch=args.batch,
         lr=args.lr,
         eval_every=args.eval_every,
+        patience=args.patience,
         time_limit_min=args.time_limit_min,
         stop_at=args.stop_at,
         threads=args.threads,
