@@ -24,15 +24,14 @@ HOLDOUT_EVERY = 10
 def heldout_objectnav_ids(per_apartment: int = 8, every: int = HOLDOUT_EVERY) -> list[str]:
     """The held-out train ObjectNav episode ids (see the module docstring), in a fixed order."""
     eps = load_split("train").episodes
-    n_cats = len({e["object_type"] for e in eps})
-    if not 1 <= per_apartment <= n_cats:
+    cats = sorted({e["object_type"] for e in eps})
+    if not 1 <= per_apartment <= len(cats):
         raise ValueError(
-            f"per_apartment={per_apartment}: must be in [1, {n_cats}] (one episode per category "
-            "and apartment; more would repeat episodes)"
+            f"per_apartment={per_apartment}: must be in [1, {len(cats)}] (one episode per "
+            "category and apartment; more would repeat episodes)"
         )
     scenes = sorted({e["scene"] for e in eps})
     held = [s for i, s in enumerate(scenes) if i % every == 0]
-    cats = sorted({e["object_type"] for e in eps})
     first: dict[tuple[str, str], str] = {}
     for e in eps:
         first.setdefault((e["scene"], e["object_type"]), e["id"])

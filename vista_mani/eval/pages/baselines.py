@@ -143,7 +143,8 @@ def build_markdown(runs: Path, bls: list[PageAgent], on_n: int, lang_n: int) -> 
         "records of the previous run (12 of its 45 wrong-place stops ended within 0.5 m of the "
         "success region) is what made us look at the stop distance; the rule and its value were "
         "then chosen on the 72 held-out TRAIN episodes of `python -m vista_mani.offline.heldout "
-        "--per-apartment 12` (SR 69.4 -> 72.2, wrong-place stops 9 -> 7, no episode lost), and "
+        "--per-apartment 12` (SR 69.4 -> 72.2, wrong-place stops 9 -> 7, no episode lost; 27 of "
+        "the 72 trajectories changed), and "
         "no val run was made between that choice and the rows below.",
         "",
         "## Val ObjectNav (`VistaObjectNav-v1`, split `val`)",

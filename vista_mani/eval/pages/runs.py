@@ -88,7 +88,8 @@ def provenance_lines(runs: Path, rows: Iterable[tuple[PageAgent, str]]) -> list[
     by_commit: dict[str, list[str]] = {}
     for agent, split in rows:
         commit = run_commit(runs, agent, split)
-        if commit is not None and read_records(runs, agent, split):
+        records = agent.run_dir(runs, split) / "episodes.jsonl"
+        if commit is not None and records.is_file() and records.stat().st_size > 0:
             by_commit.setdefault(commit[:10], []).append(f"`{agent.slug}/{split}`")
     if not by_commit:
         return []
