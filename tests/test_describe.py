@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 
+from vista_mani.agents.localizers.colors import srgb_to_lab
 from vista_mani.agents.localizers.describe import (
     DescribeConfig,
     DescriptionQuery,
@@ -16,7 +17,6 @@ from vista_mani.agents.localizers.describe import (
     describe_frame,
     parse_description,
     score_description,
-    srgb_to_lab,
 )
 from vista_mani.envs.episodes.language.descriptions import (
     CATEGORY_NOUNS,

@@ -20,7 +20,7 @@ Episode data sets (``vista_mani.envs.episodes``)::
 Offline pipelines (``vista_mani.offline``: model data -> training -> ``vista_mani/data/models/``)::
 
     vista-mani data cooccurrence | data localizer | data semantic | data imagine
-    vista-mani train localizer | train semantic | train imagination | train paf | train ais | train reasoner
+    vista-mani train localizer | train semantic | train colors | train imagination | train paf | train ais | train reasoner
     vista-mani train route-parser
 
 Results pages (``vista_mani.eval.pages``; they run their own evaluations, resumable)::

@@ -83,6 +83,12 @@ TRAIN_COMMANDS: dict[str, LazyCommand] = {
         "train_cli",
         "train the closed-set localizer v2 (`localizer=learned`) and write its shipped weights",
     ),
+    "colors": LazyCommand(
+        "vista_mani.offline.color_calibration",
+        "add_arguments",
+        "cli",
+        "fit the learned localizer's per-category colour palettes on train renders (shipped)",
+    ),
     "imagination": LazyCommand(
         "vista_mani.offline.diffusion_train",
         "add_arguments",

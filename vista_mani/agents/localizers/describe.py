@@ -15,8 +15,8 @@ a closed-set segmenter finds every mug, and the description's parts then pick th
 The tests mirror ``envs.episodes.language.descriptions.holds`` as far as one frame shows it
 (``points``: metric, z up, floor at z = 0, NaN without depth):
 
-* colour: median RGB vs the colour prototypes in CIELAB (CIE76 dE), within ``color_margin`` of the
-  nearest prototype; part colours ("with a red frame") are parsed, not scored (too few pixels);
+* colour: median RGB vs the prototypes (the category's palette if any, :mod:`.colors`) in CIELAB,
+  within ``color_margin`` of the nearest; part colours ("with a red frame") are parsed, not scored;
 * size: largest side of the world-axis 3-D box (as ``size_reference``) / the class's reference, cut
   at the geometric midpoints of the generator's scales 0.8 / 1.0 / 1.22 (0.894, 1.105); a component
   cut by the image border is a lower bound and cannot contradict "large";
@@ -40,6 +40,12 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy import ndimage
+
+from vista_mani.agents.localizers.colors import (
+    ColorTable,
+    check_rgb_table,
+    judge_color,
+)
 
 SIZE_LABELS: tuple[str, ...] = ("small", "medium", "large")
 SUPPORTED_RELATIONS: tuple[str, ...] = ("on", "near", "in", "under", "inside")
@@ -87,9 +93,9 @@ class _Lex(NamedTuple):
     colors: dict
     sizes: dict
     phrases: tuple  # (prefix tokens, relation, fixed anchor or None), longest first
-    color_names: tuple
-    color_lab: np.ndarray  # (C, 3) CIELAB of color_names
     max_len: int
+    pooled: ColorTable  # the colour prototypes over all objects
+    palettes: dict  # category -> ColorTable of its own colours (``category_colors``)
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,6 +109,9 @@ class Vocabulary:
     size_reference: Mapping[str, float]
     relations: Mapping[str, tuple[str, ...]]
     rooms: Mapping[str, tuple[str, ...]]
+    category_colors: Mapping[str, Mapping[str, tuple[float, float, float]]] = field(
+        default_factory=dict
+    )
     lex: _Lex = field(init=False, repr=False)
 
     @classmethod
@@ -111,7 +120,7 @@ class Vocabulary:
 
         ``size_reference`` values may be a number or a list of box sides (the largest side is used).
         Relation keys are :data:`SUPPORTED_RELATIONS` plus ``<rel>_floor`` for fixed phrases without
-        ``{x}`` ("down on the floor" -> ``("on", "floor")``).
+        ``{x}`` ("down on the floor" -> ``("on", "floor")``). Optional: ``category_colors``.
         """
         for key in ("classes", "nouns", "colors", "sizes", "size_reference", "relations", "rooms"):
             if key not in d:
@@ -122,10 +131,13 @@ class Vocabulary:
         for what in ("nouns", "size_reference"):
             if bad := [c for c in d[what] if c not in classes]:
                 raise ValueError(f"vocabulary {what}: {bad} not in classes")
-        colors = {str(w): tuple(float(x) for x in rgb) for w, rgb in d["colors"].items()}
-        for w, v in colors.items():
-            if len(v) != 3 or not all(0.0 <= x <= 255.0 for x in v):
-                raise ValueError(f"vocabulary colors[{w!r}]: {v} is not an RGB triple in 0-255")
+        colors = check_rgb_table(d["colors"], "vocabulary colors")
+        cat_colors = {
+            str(c): check_rgb_table(t, f"vocabulary category_colors[{c!r}]")
+            for c, t in d.get("category_colors", {}).items()
+        }
+        if bad := [c for c in cat_colors if c not in classes]:
+            raise ValueError(f"vocabulary category_colors: {bad} not in classes")
         if bad := [s for s in d["sizes"] if s not in SIZE_LABELS]:
             raise ValueError(f"vocabulary sizes: {bad} not in {SIZE_LABELS}")
         ref = {c: float(np.max(np.asarray(v, float))) for c, v in d["size_reference"].items()}
@@ -138,7 +150,7 @@ class Vocabulary:
             if bad := [t for t in tpls if (t.count("{x}"), t.endswith("{x}")) != want]:
                 raise ValueError(f"vocabulary relations[{rel!r}]: {bad} misplace '{{x}}'")
         tup = {k: {str(a): tuple(map(str, b)) for a, b in d[k].items()} for k in _WORD_TABLES}
-        return cls(classes, colors=colors, size_reference=ref, **tup)
+        return cls(classes, colors=colors, size_reference=ref, category_colors=cat_colors, **tup)
 
     def __post_init__(self) -> None:
         nouns, rooms = _lexicon(self.nouns, "nouns"), _lexicon(self.rooms, "rooms")
@@ -152,14 +164,23 @@ class Vocabulary:
                 if not prefix:
                     raise ValueError(f"vocabulary relations[{rel!r}]: {t!r} has no words")
                 phrases.append((prefix, rel.removesuffix("_floor"), fixed))
-        names = tuple(sorted(self.colors))
-        lab = srgb_to_lab(np.array([self.colors[n] for n in names], np.float32).reshape(-1, 3))
+        pooled = ColorTable.from_rgb(self.colors)
+        palettes = {c: ColorTable.from_rgb(t) for c, t in self.category_colors.items() if t}
         colors = _lexicon({c: (c,) for c in self.colors}, "colors")
         sizes = _lexicon(self.sizes, "sizes")
         max_len = max(len(k) for lx in (nouns, rooms, colors, sizes, {(): 0}) for k in lx)
         anchors = {**nouns, **rooms, ("floor",): "floor"}
         phrases.sort(key=lambda ph: -len(ph[0]))
-        lex = _Lex(nouns, anchors, colors, sizes, tuple(phrases), names, lab, max(max_len, 1))
+        lex = _Lex(
+            nouns,
+            anchors,
+            colors,
+            sizes,
+            tuple(phrases),
+            max(max_len, 1),
+            pooled,
+            palettes,
+        )
         object.__setattr__(self, "lex", lex)
 
 
@@ -347,17 +368,6 @@ class DescriptionScore:
     components: tuple[ComponentScore, ...]
 
 
-def srgb_to_lab(rgb: np.ndarray) -> np.ndarray:
-    """(..., 3) sRGB 0-255 -> CIELAB (D65)."""
-    c = np.asarray(rgb, np.float64) / 255.0
-    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-    m = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]])
-    xyz = lin @ m.T / np.array([0.95047, 1.0, 1.08883])
-    f = np.where(xyz > (6 / 29) ** 3, np.cbrt(xyz), xyz / (3 * (6 / 29) ** 2) + 4 / 29)
-    fx, fy, fz = f[..., 0], f[..., 1], f[..., 2]
-    return np.stack([116 * fy - 16, 500 * (fx - fy), 200 * (fy - fz)], -1)
-
-
 class _Frame:
     """Per-call arrays shared by the components' checks (anchor pixels computed once, lazily); flat
     coordinate columns, where a NaN point fails every comparison (no gather of valid pixels)."""
@@ -389,14 +399,9 @@ def _check(clause, status, cfg, detail) -> Check:
     return Check(clause, status, cfg.contradicted if status == "contradicted" else 1.0, detail)
 
 
-def _color_check(color: str, med_rgb: np.ndarray, vocab: Vocabulary, cfg) -> Check:
-    if color not in vocab.colors:
-        return _check(f"color {color}", "unknown", cfg, "no prototype for this colour")
-    d = np.linalg.norm(vocab.lex.color_lab - srgb_to_lab(med_rgb), axis=1)
-    near = vocab.lex.color_names[int(np.argmin(d))]
-    dq = float(d[vocab.lex.color_names.index(color)])
-    status = "holds" if dq - float(d.min()) <= cfg.color_margin else "contradicted"
-    detail = f"nearest {near} dE {d.min():.1f}; {color} dE {dq:.1f}"
+def _color_check(color: str, category: str, med_rgb: np.ndarray, vocab: Vocabulary, cfg) -> Check:
+    palette = vocab.lex.palettes.get(category)
+    status, detail = judge_color(color, med_rgb, vocab.lex.pooled, palette, cfg.color_margin)
     return _check(f"color {color}", status, cfg, detail)
 
 
@@ -565,7 +570,7 @@ def describe_frame(
         info = {"box": box, "bottom_cut": r1 == hw[0], "label": k}
         checks = []
         if query.color is not None:
-            checks.append(_color_check(query.color, med, vocab, cfg))
+            checks.append(_color_check(query.color, cat, med, vocab, cfg))
         if query.size is not None:
             checks.append(_size_check(query.size, cat, box, cut, vocab, cfg))
         checks += [_relation_check(r, a, info, frame, cat, vocab, cfg) for r, a in query.relations]

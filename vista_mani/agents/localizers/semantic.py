@@ -34,6 +34,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vista_mani.agents.localizers.base import Localizer, LocalizerError
+from vista_mani.agents.localizers.colors import COLORS_FILE, ColorCalibration
 from vista_mani.agents.localizers.describe import (
     DescribeConfig,
     Vocabulary,
@@ -213,6 +214,20 @@ def shared_weights(path: str | os.PathLike, device: str = "cpu") -> LoadedWeight
 
 
 # ----------------------------------------------------------------------------- geometry
+def _color_calibration(colors: str | None) -> tuple[str | None, ColorCalibration | None]:
+    """``colors``: None = the shipped palettes if present, "none" = the pooled prototypes only,
+    else a calibration file (:mod:`.colors`); errors name the file and field."""
+    if colors == "none":
+        return None, None
+    path = model_file(COLORS_FILE) if colors is None else Path(colors)
+    if colors is None and not path.exists():
+        return None, None
+    try:
+        return str(path), ColorCalibration.load(path)
+    except ValueError as e:
+        raise LocalizerError(f"localizer 'learned': {e}") from e
+
+
 def pixel_points(depth: np.ndarray, intrinsics: np.ndarray, camera_pose: np.ndarray) -> np.ndarray:
     """(H, W, 3) body-frame points (x forward, y left, z up from the floor) of every pixel; NaN where
     the depth is 0. Pixel centres at u + 0.5, OpenCV z-depth (as :mod:`..nav.mapping`)."""
@@ -237,7 +252,9 @@ class SemanticLocalizer(Localizer):
     Options: ``weights`` (path; default the shipped ``localizer_semantic.pt``), ``threshold`` (None =
     0.5 on the calibrated output, i.e. each class's tuned threshold), ``describe`` (decompose
     descriptions into category + attributes + relations; false = the category mask alone),
-    ``device``.
+    ``device``, ``colors`` (per-category colour palettes: None = the shipped
+    ``localizer_colors.json``, "none" = pooled prototypes only, or a file of ``vista-mani train
+    colors``).
     """
 
     name = "learned"
@@ -249,6 +266,7 @@ class SemanticLocalizer(Localizer):
         threshold: float | None = None,
         describe: bool = True,
         device: str = "cpu",
+        colors: str | None = None,
     ) -> None:
         path = Path(weights) if weights else default_weights_path()
         loaded = shared_weights(path, device)
@@ -262,7 +280,11 @@ class SemanticLocalizer(Localizer):
         self.image_size = self.model.config.image_size
         self.threshold = float(CALIBRATED_THRESHOLD if threshold is None else threshold)
         self.use_describe = bool(describe)
-        self._vocab = Vocabulary.from_dict(self.vocabulary)
+        self.colors_path, self.color_calibration = _color_calibration(colors)
+        cal = self.color_calibration
+        extra = {"category_colors": cal.palettes} if cal is not None else {}
+        self._vocab = Vocabulary.from_dict({**self.vocabulary, **extra})
+        self._color_margin = cal.margin if cal is not None else DescribeConfig().color_margin
         self.goal: str | None = None
         self.goal_class: int | None = None
         self.query = None
@@ -366,7 +388,7 @@ class SemanticLocalizer(Localizer):
             rgb,
             pts,
             self._vocab,
-            DescribeConfig(prob_threshold=thr),
+            DescribeConfig(prob_threshold=thr, color_margin=self._color_margin),
         )
         self.last_components = list(out.components)
         return np.asarray(out.relevance, dtype=np.float32)
