@@ -289,7 +289,31 @@ def _learned_card() -> list[str]:
         "",
         f"    {card.get('reproduce', 'vista-mani train semantic')}",
     ]
-    return lines + [""]
+    return lines + ["", *_color_lines()]
+
+
+def _color_lines() -> list[str]:
+    """How the colour words of Pasture descriptions are judged (``localizer_colors.json``)."""
+    path = model_file("localizer_colors.json")
+    if not path.exists():
+        return []
+    c = json.loads(path.read_text())
+    rows = {(r["prototypes"], r["margin"]): r for r in c.get("heldout", [])}
+    mine, pooled = rows.get(("palette", c["margin"])), rows.get(("pooled", 8.0))
+    if mine is None or pooled is None:
+        return []
+    n = sum(len(v) for v in c["palettes"].values())
+    return [
+        "Colour words are judged against each category's own palette (`localizer_colors.json`, "
+        f"`vista-mani train colors`: {n} (category, colour) prototypes, median rendered colour of "
+        f"{c['samples']['fit']} instance views of train apartments). On "
+        f"{c['samples']['heldout']} instance views of the held-out TRAIN apartments the true "
+        f"colour holds for {100 * mine['recall']:.1f} % (pooled prototypes at the old margin 8: "
+        f"{100 * pooled['recall']:.1f} %) and another colour of the palette for "
+        f"{100 * mine['false_accept']:.1f} % ({100 * pooled['false_accept']:.1f} %); margin "
+        f"{c['margin']:g} dE chosen there by balanced accuracy.",
+        "",
+    ]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
