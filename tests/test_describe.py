@@ -18,6 +18,7 @@ from vista_mani.agents.localizers.describe import (
     parse_description,
     score_description,
 )
+from vista_mani.agents.localizers.sizes import judge_size, size_extent
 from vista_mani.envs.episodes.language.descriptions import (
     CATEGORY_NOUNS,
     FURNITURE_NOUNS,
@@ -284,12 +285,33 @@ def test_size_small_vs_large(vocab):
     assert comps[RED].score == 1.0 and comps[GREEN].checks[0].status == "contradicted"
     comps = _by_colour(f.score("the big mug", vocab))
     assert comps[GREEN].score == 1.0 and comps[RED].checks[0].status == "contradicted"
+    # 0.07 / 0.13 against the reference 0.1: one step off "medium" is within what a mask's extent
+    # can tell, two steps are not; with no slack the old rule contradicts both
     comps = _by_colour(f.score("the medium-sized mug", vocab))
+    assert [c.status for c in comps[RED].checks + comps[GREEN].checks] == ["unknown"] * 2
+    comps = _by_colour(f.score("the medium-sized mug", vocab, size_slack=0))
     assert comps[RED].score < 1.0 and comps[GREEN].score < 1.0
     # cut by the image border, a small-looking mug is only a lower bound: not "not large"
     f = Frame(vocab)
     _mug(f, slice(0, 8), slice(10, 18), RED, 0.2, 0.77, size=0.07)
     assert f.score("the large mug", vocab).components[0].checks[0].status == "unknown"
+
+
+def test_the_range_gate_drops_mask_bleed_onto_the_wall_behind():
+    """A 0.1 m object whose mask bleeds onto a wall 0.6 m behind: without the gate the box is
+    mostly depth and reads "large"; with it the object's own points decide."""
+    rng = np.random.default_rng(0)
+    obj = rng.uniform([1.0, -0.05, 0.7], [1.1, 0.05, 0.8], (80, 3))
+    wall = rng.uniform([1.7, -0.05, 0.7], [1.7, 0.05, 0.8], (20, 3))
+    pts = np.concatenate([obj, wall])
+    ungated = size_extent(pts, 0.1, 5.0, 0.0)
+    gated = size_extent(pts, 0.1, 5.0, 0.6)
+    assert ungated > 0.5 and gated == pytest.approx(0.1, abs=0.02)
+    assert judge_size("small", ungated, 0.1, False, (0.8, 1.0, 1.22))[0] == "contradicted"
+    assert judge_size("medium", gated, 0.1, False, (0.8, 1.0, 1.22))[0] == "holds"
+    # two surfaces far apart, no point near the median range: too few to judge
+    split = np.concatenate([obj[:10], wall[:10] + [2.0, 0, 0]])
+    assert size_extent(split, 0.1, 5.0, 0.6) is None
 
 
 def test_halo_follows_component_and_errors(vocab):

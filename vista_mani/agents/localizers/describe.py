@@ -17,7 +17,8 @@ The tests mirror ``envs.episodes.language.descriptions.holds`` as far as one fra
 
 * colour: median RGB vs the prototypes (the category's palette if any, :mod:`.colors`) in CIELAB,
   within ``color_margin`` of the nearest; part colours ("with a red frame") are parsed, not scored;
-* size: largest side of the world-axis 3-D box (as ``size_reference``) / the class's reference, cut
+* size (:mod:`.sizes`): largest side of the world-axis 3-D box of the points that pass a range gate
+  (as ``size_reference``) / the class's reference, cut
   at the geometric midpoints of the generator's scales 0.8 / 1.0 / 1.22 (0.894, 1.105); a component
   cut by the image border is a lower bound and cannot contradict "large";
 * ``on X``: X's pixels at the object's bottom height in its footprint; contradicted only by
@@ -46,8 +47,8 @@ from vista_mani.agents.localizers.colors import (
     check_rgb_table,
     judge_color,
 )
+from vista_mani.agents.localizers.sizes import SIZE_LABELS, judge_size, size_extent
 
-SIZE_LABELS: tuple[str, ...] = ("small", "medium", "large")
 SUPPORTED_RELATIONS: tuple[str, ...] = ("on", "near", "in", "under", "inside")
 _ARTICLES = frozenset({"the", "a", "an"})
 _TOKEN = re.compile(r"[a-z0-9]+(?:['-][a-z0-9]+)*")
@@ -323,6 +324,8 @@ class DescribeConfig:
     color_margin: float = 8.0  # dE over the nearest prototype that still counts as the named colour
     size_scales: tuple[float, float, float] = (0.8, 1.0, 1.22)  # nominal small/medium/large scales
     robust_pct: float = 5.0  # percentile trimmed at each end of a component's 3-D points
+    size_depth_gate: float = 0.6  # x size reference: range gate of the size box (.sizes; 0 = off)
+    size_slack: int = 1  # size words this many steps from the seen one are "unknown" (.sizes)
     min_points: int = 10  # 3-D points a component needs before size/relations are judged
     min_anchor_px: int = 10  # an anchor class is in view with at least this many 3-D pixels
     min_support_px: int = 5  # pixels that make a support / covering surface
@@ -405,21 +408,16 @@ def _color_check(color: str, category: str, med_rgb: np.ndarray, vocab: Vocabula
     return _check(f"color {color}", status, cfg, detail)
 
 
-def _size_check(size, category, box, cut, vocab: Vocabulary, cfg) -> Check:
-    clause = f"size {size}"
-    ref = vocab.size_reference.get(category)
-    if ref is None or box is None:
+def _size_check(size, category, pts, cut, vocab: Vocabulary, cfg) -> Check:
+    clause, ref = f"size {size}", vocab.size_reference.get(category)
+    if ref is None or pts is None:
         why = "no size reference" if ref is None else "too few 3-D points"
         return _check(clause, "unknown", cfg, why)
-    extent = float(np.max(box[1] - box[0])) / (1.0 - 2.0 * cfg.robust_pct / 100.0)  # untrim
-    r = extent / ref
-    s, m, lg = cfg.size_scales
-    lo, hi = float(np.sqrt(s * m)), float(np.sqrt(m * lg))
-    seen = "small" if r < lo else "large" if r > hi else "medium"
-    lower_bound_only = cut and SIZE_LABELS.index(seen) < SIZE_LABELS.index(size)
-    status = "holds" if seen == size else "unknown" if lower_bound_only else "contradicted"
-    bound = " (lower bound: cut by the image border)" if cut else ""
-    return _check(clause, status, cfg, f"extent {extent:.3f} m = {r:.2f} x ref, {seen}{bound}")
+    extent = size_extent(pts, ref, cfg.robust_pct, cfg.size_depth_gate)
+    if extent is None:
+        return _check(clause, "unknown", cfg, "too few 3-D points after the range gate")
+    status, detail = judge_size(size, extent, ref, cut, cfg.size_scales, cfg.size_slack)
+    return _check(clause, status, cfg, detail)
 
 
 def _near(anchor_pts, centre, cfg):
@@ -572,7 +570,8 @@ def describe_frame(
         if query.color is not None:
             checks.append(_color_check(query.color, cat, med, vocab, cfg))
         if query.size is not None:
-            checks.append(_size_check(query.size, cat, box, cut, vocab, cfg))
+            enough = pts if len(pts) >= cfg.min_points else None
+            checks.append(_size_check(query.size, cat, enough, cut, vocab, cfg))
         checks += [_relation_check(r, a, info, frame, cat, vocab, cfg) for r, a in query.relations]
         checks = tuple(checks)
         score = float(np.prod([c.score for c in checks])) if checks else 1.0
