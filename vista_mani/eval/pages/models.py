@@ -132,6 +132,8 @@ def write_models_md(path: str | Path, res: dict) -> str:
         data_dir = sem.get("data", {}).get("dir", "runs/semantic_data")
         lines += [f"vista-mani data semantic                     # {data_dir} (train + val)"]
         lines += sem_cmds
+        if model_file("localizer_colors.json").is_file():
+            lines += ["vista-mani train colors                      # localizer_colors.json (30 s)"]
     lines += ["vista-mani data imagine --workers 2          # runs/imagination_data (train + val)"]
     if dif:
         lines.append(replay_command("imagination", dif))
