@@ -147,6 +147,18 @@ def build_markdown(runs: Path, bls: list[PageAgent], on_n: int, lang_n: int) -> 
         "the 72 trajectories changed), and "
         "no val run was made between that choice and the rows below.",
         "",
+        "Val-informed direction (disclosed): the failure counts of the previous Pasture rows (121 "
+        "of 336 episodes timed out after the target had been in view, 65 of them after passing "
+        "within the success distance) are what made us look at the description checks. What to "
+        "change was found on held-out TRAIN episodes only (4 per held-out apartment and split): "
+        "colour words contradicted the true target (a white plant is its pot, a silver TV its "
+        "frame) and size words flipped by one step (mask bleed). The per-category colour palettes "
+        "(`vista-mani train colors`, margin chosen on held-out train frames) took appearance + "
+        "appearance_distractors there from 19 to 29 of 48, the size rule (`sizes.py`: range gate "
+        "0.6, one-step slack; against gate 0 with the same slack, 33 vs 32) to 33 of 48, with no "
+        "wrong-place stop added. The localizer weights changed at the same time (24000 steps, "
+        "chosen by held-out train IoU); the learned rows below are one run of that commit.",
+        "",
         "## Val ObjectNav (`VistaObjectNav-v1`, split `val`)",
         "",
     ]
@@ -187,9 +199,9 @@ def build_markdown(runs: Path, bls: list[PageAgent], on_n: int, lang_n: int) -> 
         ]
         lines += [""]
     lines += ["## Pasture-style splits (`VistaLangObjectNav-v1`), SR / SPL", ""]
-    lines += table_header(["agent", *lang_splits])
+    lines += table_header(["agent", *lang_splits, "pooled SR"])
     for b in ran:
-        cells = [b.label]
+        cells, wins, n = [b.label], 0.0, 0
         for split in lang_splits:
             summary = read_summary(runs, b, split)
             cells.append(
@@ -198,6 +210,10 @@ def build_markdown(runs: Path, bls: list[PageAgent], on_n: int, lang_n: int) -> 
                 else f"{format_percent(summary['metrics']['success']['mean'])} / "
                 f"{format_percent(summary['metrics']['spl']['mean'])} (n={summary['episodes']})"
             )
+            if summary is not None:
+                wins += summary["metrics"]["success"]["mean"] * summary["episodes"]
+                n += summary["episodes"]
+        cells.append(f"{format_percent(wins / n)} ({round(wins)}/{n})" if n else "-")
         lines.append(table_row(cells))
     lines += [""]
     lines += ["## Val ObjectNav per category (SR %)", ""]
