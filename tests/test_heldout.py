@@ -12,3 +12,17 @@ def test_heldout_ids_are_distinct_and_refuse_more_than_one_per_category():
     assert len(ids) == len(set(ids)) == 72
     with pytest.raises(ValueError, match="per_apartment=13"):
         heldout_objectnav_ids(13)
+
+
+def test_heldout_pasture_ids_are_the_first_per_heldout_apartment():
+    from vista_mani.envs.episodes.io import load_split
+    from vista_mani.offline.heldout import heldout_pasture_ids
+
+    ids = heldout_pasture_ids("appearance", 4)
+    assert len(ids) == len(set(ids)) == 24
+    scenes = {
+        e["id"]: e["scene"].split("~")[0]
+        for e in load_split("train_appearance", task="langobjectnav").episodes
+    }
+    assert {scenes[i] for i in ids} == {f"train_{i:03d}" for i in range(0, 60, 10)}
+    assert ids[0] == "train_000_appearance_AlarmClock_00_00"  # the split's first episode

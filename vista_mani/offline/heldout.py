@@ -8,7 +8,9 @@ first episode of each of ``per_apartment`` categories, starting at category ``i 
 (mod 12) in sorted order.
 
 ``python -m vista_mani.offline.heldout`` prints the ids (space-separated, for
-``vista-mani eval --split train --episode-ids ...``).
+``vista-mani eval --split train --episode-ids ...``); with ``--pasture SPLIT`` the first
+``--per-apartment`` episodes of each held-out apartment in ``train_<SPLIT>`` of
+``VistaLangObjectNav-v1`` (the held-out Pasture episodes the description checks were chosen on).
 """
 
 from __future__ import annotations
@@ -44,12 +46,31 @@ def heldout_objectnav_ids(per_apartment: int = 8, every: int = HOLDOUT_EVERY) ->
     return out
 
 
+def heldout_pasture_ids(
+    split: str, per_apartment: int = 4, every: int = HOLDOUT_EVERY
+) -> list[str]:
+    """The first ``per_apartment`` episodes of each held-out apartment in ``train_<split>``."""
+    eps = load_split(f"train_{split}", task="langobjectnav").episodes
+    bases = sorted({e["scene"].split("~")[0] for e in eps})
+    held = {b for i, b in enumerate(bases) if i % every == 0}
+    out: dict[str, list[str]] = {}
+    for e in eps:
+        base = e["scene"].split("~")[0]
+        if base in held and len(out.setdefault(base, [])) < per_apartment:
+            out[base].append(e["id"])
+    return [i for ids in out.values() for i in ids]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--per-apartment", type=int, default=8)
+    p.add_argument("--per-apartment", type=int, default=None, help="8 (ObjectNav) / 4 (Pasture)")
+    p.add_argument("--pasture", metavar="SPLIT", help="a Pasture split, e.g. appearance")
     args = p.parse_args(argv)
     try:
-        ids = heldout_objectnav_ids(args.per_apartment)
+        if args.pasture:
+            ids = heldout_pasture_ids(args.pasture, args.per_apartment or 4)
+        else:
+            ids = heldout_objectnav_ids(args.per_apartment or 8)
     except ValueError as e:
         p.error(str(e))
     print(" ".join(ids))

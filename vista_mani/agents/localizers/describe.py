@@ -560,7 +560,7 @@ def describe_frame(
         pts = points[sl][m]
         pts = pts[np.isfinite(pts).all(axis=1)]
         box = None
-        if (query.size or query.relations) and len(pts) >= cfg.min_points:
+        if query.relations and len(pts) >= cfg.min_points:  # size takes the points (.sizes)
             lo_hi = np.percentile(pts, [q, 100 - q], axis=0).astype(np.float64)
             box = (lo_hi[0], lo_hi[1])
         r0, r1, c0, c1 = sl[0].start, sl[0].stop, sl[1].start, sl[1].stop

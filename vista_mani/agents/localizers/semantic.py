@@ -213,21 +213,19 @@ def shared_weights(path: str | os.PathLike, device: str = "cpu") -> LoadedWeight
     return _SHARED[key]
 
 
-# ----------------------------------------------------------------------------- geometry
-def _color_calibration(colors: str | None) -> tuple[str | None, ColorCalibration | None]:
+def _color_calibration(colors: str | None) -> ColorCalibration | None:
     """``colors``: None = the shipped palettes if present, "none" = the pooled prototypes only,
     else a calibration file (:mod:`.colors`); errors name the file and field."""
-    if colors == "none":
-        return None, None
     path = model_file(COLORS_FILE) if colors is None else Path(colors)
-    if colors is None and not path.exists():
-        return None, None
+    if colors == "none" or (colors is None and not path.exists()):
+        return None
     try:
-        return str(path), ColorCalibration.load(path)
+        return ColorCalibration.load(path)
     except ValueError as e:
         raise LocalizerError(f"localizer 'learned': {e}") from e
 
 
+# ----------------------------------------------------------------------------- geometry
 def pixel_points(depth: np.ndarray, intrinsics: np.ndarray, camera_pose: np.ndarray) -> np.ndarray:
     """(H, W, 3) body-frame points (x forward, y left, z up from the floor) of every pixel; NaN where
     the depth is 0. Pixel centres at u + 0.5, OpenCV z-depth (as :mod:`..nav.mapping`)."""
@@ -280,8 +278,7 @@ class SemanticLocalizer(Localizer):
         self.image_size = self.model.config.image_size
         self.threshold = float(CALIBRATED_THRESHOLD if threshold is None else threshold)
         self.use_describe = bool(describe)
-        self.colors_path, self.color_calibration = _color_calibration(colors)
-        cal = self.color_calibration
+        self.color_calibration = cal = _color_calibration(colors)
         extra = {"category_colors": cal.palettes} if cal is not None else {}
         self._vocab = Vocabulary.from_dict({**self.vocabulary, **extra})
         self._color_margin = cal.margin if cal is not None else DescribeConfig().color_margin
