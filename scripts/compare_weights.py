@@ -24,10 +24,13 @@ OUT = model_file("reproductions.json")
 
 
 def state_of(path: str) -> dict:
+    """The tensors of a weights file: ``state`` (imaginer, filter, localizer v1) or ``state_dict``
+    (localizer v2, :mod:`vista_mani.agents.weights_file`)."""
     blob = torch.load(path, map_location="cpu", weights_only=False)
-    if not isinstance(blob, dict) or "state" not in blob:
-        raise SystemExit(f"{path}: not a vista_mani weights file (no 'state' entry)")
-    return blob["state"]
+    for key in ("state", "state_dict"):
+        if isinstance(blob, dict) and key in blob:
+            return blob[key]
+    raise SystemExit(f"{path}: not a vista_mani weights file (no 'state' or 'state_dict' entry)")
 
 
 def main() -> int:
@@ -56,6 +59,12 @@ def main() -> int:
         "date": datetime.date.today().isoformat(),
         "shipped": Path(a.shipped).name,
     }
+    # localizer v2 also ships per-class thresholds tuned after training: they must match too
+    ta, tb = (
+        torch.load(p, map_location="cpu", weights_only=False) for p in (a.shipped, a.replayed)
+    )
+    if isinstance(ta, dict) and "thresholds" in ta:
+        entry["thresholds_equal"] = ta["thresholds"] == tb.get("thresholds")
     out = Path(a.out)
     data = json.loads(out.read_text()) if out.is_file() else {}
     data[a.name] = entry

@@ -98,3 +98,26 @@ def test_semantic_replay_chunks_from_the_card():
     assert all(f"--resume --steps {c} " in cmd for c, cmd in zip(chunks[1:], cmds[1:], strict=True))
     one_go = {**card, "history": [h for h in card["history"] if h["step"] <= chunks[0]]}
     assert resume_chunks(one_go) == [card["train_config"]["steps"]]
+
+
+def test_replay_table_lists_a_replay_of_the_current_chain_only(tmp_path, monkeypatch):
+    from vista_mani.eval.pages import models as M
+
+    card = _json("localizer_semantic.json")
+    chain = " && ".join(semantic_replay_commands(card))
+    entry = {"tensors": 86, "tensors_equal": 86, "max_abs_diff": 0.0, "minutes": 200.0}
+    entry.update(date="2026-12-17", shipped="localizer_semantic.pt", thresholds_equal=True)
+    (tmp_path / "reproductions.json").write_text(
+        json.dumps({"localizer v2": {**entry, "command": chain}})
+    )
+    monkeypatch.setattr(M, "model_file", lambda name: tmp_path / name)
+    lines = M._reproductions({"localizer v2": (card, chain)})
+    row = next(ln for ln in lines if ln.startswith("| localizer v2"))
+    assert "86 / 86, thresholds equal" in row and "200.0 min" in row
+    assert not any(ln.startswith("No replay") for ln in lines)
+    # a replay of another command is of an earlier version: named, not tabled
+    old = {**entry, "command": "vista-mani train semantic --steps 3000"}
+    (tmp_path / "reproductions.json").write_text(json.dumps({"localizer v2": old}))
+    lines = M._reproductions({"localizer v2": (card, chain)})
+    assert not any(ln.startswith("| localizer v2") for ln in lines)
+    assert any("is of an earlier version" in ln for ln in lines)

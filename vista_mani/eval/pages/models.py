@@ -369,7 +369,12 @@ def _reproductions(current: dict[str, tuple[dict, str]]) -> list[str]:
                     f"{name} (`{r['shipped']}`)",
                     f"`{r['command']}`",
                     t,
-                    f"{r['tensors_equal']} / {r['tensors']}",
+                    f"{r['tensors_equal']} / {r['tensors']}"
+                    + (
+                        ""
+                        if "thresholds_equal" not in r
+                        else ", thresholds " + ("equal" if r["thresholds_equal"] else "differ")
+                    ),
                     f"{r['max_abs_diff']:.3g}",
                     r["date"],
                 ]
