@@ -7,7 +7,9 @@ with per-pixel classes) are that distribution. One sample = a frame and a goal:
 
 * with probability ``positive_prob`` an object class present in the frame (>= ``min_pixels`` of it;
   class first, uniformly over the 24 object classes, then a frame showing it): target = its mask;
-* otherwise an object class absent from the frame (target empty): the hard negatives.
+* otherwise an object class absent from the frame (target empty); with probability
+  ``hard_negative_prob`` one the shipped localizer falsely detects there
+  (:mod:`.paf_hard_negatives`), the cases the agent asks the filter about.
 
 Goal text as the agent gets it (:func:`vista_mani.agents.localizers.base.goal_text` of an ObjectNav
 task: "alarm clock", "garbage can", "traffic cone"). Imagined inputs exactly as the agent makes them
@@ -59,6 +61,10 @@ class GoalDataConfig:
     val_samples: int = 400
     positive_prob: float = 0.6
     dynamic_prob: float = 0.5
+    hard_negative_prob: float = 0.0
+    """Share of the negatives that are localizer false alarms (0: random absent classes only)."""
+    hard_candidates: int = 4000
+    """Frames of a part scanned for false alarms (seeded subset)."""
     min_pixels: int = 40
     """Pixels of the class at 160x160 that make a frame show it (~5 at the 56x56 map)."""
     holdout_every: int = 10
@@ -140,8 +146,17 @@ def dynamic_caption(goal: str, furniture: str, priors: dict) -> str:
     return f"{article(room)} with {article(furniture)} and {with_article(goal)}"
 
 
-def plan(part: str, cfg: GoalDataConfig, pixels: np.ndarray, pool: np.ndarray, classes: list[str]):
-    """The samples of ``part``: frame, class, goal text, caption (and the swap for holdout/val)."""
+def plan(
+    part: str,
+    cfg: GoalDataConfig,
+    pixels: np.ndarray,
+    pool: np.ndarray,
+    classes: list[str],
+    false_alarms: np.ndarray | None = None,
+):
+    """The samples of ``part``: frame, class, goal text, caption (and the swap for holdout/val).
+    ``false_alarms``: (M, 2) rows (k, j) of :func:`.paf_hard_negatives.mine_false_alarms`, drawn
+    for a negative with probability ``cfg.hard_negative_prob`` (``hard`` marks them)."""
     from vista_mani.agents.vista.captions.template import TemplateCaptioner
 
     cap = TemplateCaptioner()
@@ -154,10 +169,18 @@ def plan(part: str, cfg: GoalDataConfig, pixels: np.ndarray, pool: np.ndarray, c
     showable = np.flatnonzero(present.any(0))
     rows: list[dict] = []
     for _ in range(n):
-        positive = bool(rng.random() < cfg.positive_prob)
+        positive, hard = bool(rng.random() < cfg.positive_prob), False
         if positive:
             j = int(rng.choice(showable))
             k = int(rng.choice(np.flatnonzero(present[:, j])))
+        elif (
+            cfg.hard_negative_prob > 0
+            and false_alarms is not None
+            and len(false_alarms)
+            and rng.random() < cfg.hard_negative_prob
+        ):
+            k, j = (int(v) for v in false_alarms[rng.integers(len(false_alarms))])
+            hard = True
         else:
             k = int(rng.integers(len(pool)))
             j = int(rng.choice(np.flatnonzero(absent[k])))
@@ -169,6 +192,7 @@ def plan(part: str, cfg: GoalDataConfig, pixels: np.ndarray, pool: np.ndarray, c
 
         c = int(obj[j])
         row = {"frame": int(pool[k]), "cls": c, "positive": positive, "furniture": furn}
+        row["hard"] = hard
         row.update(goal=goal_words(classes[c]), caption=caption(c), swap_cls=-1)
         row.update(swap_goal="", swap_caption="")
         if positive and part != "train":
@@ -184,6 +208,12 @@ def data_key(cfg: GoalDataConfig, imaginer_desc: dict, manifest_hash: str) -> st
     d = asdict(cfg)
     for k in ("work", "semantic", "chunk", "threads"):
         d.pop(k)
+    if not d["hard_negative_prob"]:  # the key of data built before hard negatives existed
+        d.pop("hard_negative_prob"), d.pop("hard_candidates")
+    else:
+        from vista_mani.offline.paf_hard_negatives import localizer_sha
+
+        d["localizer"] = localizer_sha()  # the false alarms are this localizer's
     blob = json.dumps([d, imaginer_desc, manifest_hash], sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
@@ -243,7 +273,14 @@ def build(cfg: GoalDataConfig, parts=PARTS, progress: bool = True) -> dict:
         else:
             held = holdout_mask(frames, cfg.holdout_every)
             pool = np.flatnonzero(held if part == "holdout" else ~held)
-        rows = plan(part, cfg, pixels, pool, classes[: n_obj + 1])
+        alarms = None
+        if cfg.hard_negative_prob > 0:
+            from vista_mani.offline.paf_hard_negatives import mine_false_alarms
+
+            rng = np.random.default_rng([cfg.seed, 13, PARTS.index(part)])
+            obj = np.arange(1, n_obj + 1)
+            alarms = mine_false_alarms(frames["rgb"], pixels, pool, obj, cfg.hard_candidates, rng)
+        rows = plan(part, cfg, pixels, pool, classes[: n_obj + 1], alarms)
         fidx = np.array([r["frame"] for r in rows])
         views = np.concatenate(
             [_views(frames["rgb"][fidx[s : s + 256]], side) for s in range(0, len(fidx), 256)]
@@ -284,7 +321,7 @@ def build(cfg: GoalDataConfig, parts=PARTS, progress: bool = True) -> dict:
                 [str(frames["versions"][frames["frame_version"][f]]).split("~")[0] for f in fidx]
             ),
         }
-        for k in ("frame", "cls", "positive", "goal", "caption", "furniture"):
+        for k in ("frame", "cls", "positive", "hard", "goal", "caption", "furniture"):
             arrays[k] = np.array([r[k] for r in rows])
         if part != "train":
             arrays["swap_inpaint"] = res["swap_inpaint"]
@@ -297,6 +334,8 @@ def build(cfg: GoalDataConfig, parts=PARTS, progress: bool = True) -> dict:
             "key": key,
             "samples": len(rows),
             "positives": int(arrays["positive"].sum()),
+            "hard_negatives": int(arrays["hard"].sum()),
+            "false_alarms_found": None if alarms is None else len(alarms),
             "dynamic_captions": int((arrays["furniture"] != "").sum()),
             "frames": int(len(set(fidx.tolist()))),
             "apartments": int(len(set(arrays["scene"].tolist()))),
@@ -373,6 +412,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--train-samples", type=int, default=d.train_samples)
     p.add_argument("--holdout-samples", type=int, default=d.holdout_samples)
     p.add_argument("--val-samples", type=int, default=d.val_samples)
+    p.add_argument("--hard-negative-prob", type=float, default=d.hard_negative_prob)
     p.add_argument("--threads", type=int, default=d.threads)
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
@@ -382,6 +422,7 @@ def main(argv: list[str] | None = None) -> int:
         train_samples=a.train_samples,
         holdout_samples=a.holdout_samples,
         val_samples=a.val_samples,
+        hard_negative_prob=a.hard_negative_prob,
         threads=a.threads,
     )
     m = build(cfg, a.parts, not a.no_progress)

@@ -53,6 +53,8 @@ class TrainConfig:
     train_samples: int = 1700
     holdout_samples: int = 300
     val_samples: int = 400
+    hard_negative_prob: float = 0.0
+    """Share of the negatives that are the localizer's false alarms (:mod:`.paf_hard_negatives`)."""
     seed: int = 0
     steps: int = 1000
     batch: int = 16
@@ -176,6 +178,7 @@ def goal_sets(cfg: TrainConfig, parts: tuple[str, ...], progress: bool) -> tuple
         train_samples=cfg.train_samples,
         holdout_samples=cfg.holdout_samples,
         val_samples=cfg.val_samples,
+        hard_negative_prob=cfg.hard_negative_prob,
         holdout_every=cfg.holdout_every,
         imagination=cfg.imagination,
         imagine_steps=cfg.imagine_steps,
@@ -540,9 +543,10 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
 def reproduce_command(cfg: TrainConfig, done: dict) -> str:
     stop = f" --stop-at {done['steps']}" if "time limit" in done["stop"] else ""
     init = f" --init-weights {cfg.init_weights}" if cfg.init_weights else ""
+    hard = f" --hard-negative-prob {cfg.hard_negative_prob}" if cfg.hard_negative_prob else ""
     return (
         f"vista-mani train paf --steps {cfg.steps} --threads {cfg.threads} --time-limit-min 0"
-        f"{stop}{init}"
+        f"{hard}{stop}{init}"
     )
 
 
@@ -556,6 +560,7 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--train-samples", type=int, default=d.train_samples)
     p.add_argument("--holdout-samples", type=int, default=d.holdout_samples)
     p.add_argument("--val-samples", type=int, default=d.val_samples)
+    p.add_argument("--hard-negative-prob", type=float, default=d.hard_negative_prob)
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--steps", type=int, default=d.steps)
     p.add_argument("--batch", type=int, default=d.batch)
@@ -576,7 +581,7 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 def cli(args: argparse.Namespace) -> int:
     """``vista-mani train paf``."""
-    for name in ("blank_prob", "text_blank_prob"):
+    for name in ("blank_prob", "text_blank_prob", "hard_negative_prob"):
         v = getattr(args, name)
         if not 0.0 <= v <= 1.0:
             raise SystemExit(f"--{name.replace('_', '-')}: must be in [0, 1], got {v}")
