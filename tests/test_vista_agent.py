@@ -185,6 +185,19 @@ def test_stop_goes_through_stage_two_and_the_filter_can_delay_it(models, box_wor
     assert solo[-1] == STOP_ACTION
 
 
+def test_a_rejection_level_lets_the_filter_veto_the_stop(models, box_world, run_episode):
+    from vista_mani.envs.actions import STOP as STOP_ACTION
+
+    veto, stops = _stop_episode(models, box_world, run_episode, 0.0, reject_support=0.2)
+    verdicts = [d["verdicts"]["STOP"] for d in stops]
+    # two closer looks, then the filter's 0 agreement (< 0.2) rejects the instance: no Stop there
+    assert verdicts[:3] == ["closer", "closer", "reject"]
+    assert STOP_ACTION not in veto[: len(veto) - 1] and "accept" not in verdicts[:3]
+    # an agreeing filter is not affected by the level
+    agree, stops = _stop_episode(models, box_world, run_episode, 1.0, reject_support=0.2)
+    assert agree[-1] == STOP_ACTION and stops[-1]["verdicts"]["STOP"] == "accept"
+
+
 def test_options_and_privilege(models):
     assert policy_is_privileged("vista", {}) is False
     with pytest.raises(PolicyOptionError, match="reasoner_path"):
@@ -193,6 +206,10 @@ def test_options_and_privilege(models):
         VistaPolicy(**models, reasoner="openai")
     with pytest.raises(PolicyOptionError, match="unknown reasoner"):
         VistaPolicy(**models, reasoner="oracle")
+    with pytest.raises(PolicyOptionError, match="reject_support=1.5: must be in"):
+        VistaPolicy(**models, reject_support=1.5)
+    with pytest.raises(PolicyOptionError, match="only for reasoner=rules"):
+        VistaPolicy(**models, reasoner="openai", reasoner_url="http://x/v1", reject_support=0.2)
 
 
 def test_attention_helpers():

@@ -112,10 +112,11 @@ class VistaPolicy(CowPolicy):
     ``reasoner_url``, ``reasoner_model``; ``imagination_backend`` (``diffusion`` / ``retrieval`` /
     ``sd15``) with ``imagination_path`` and ``imagine_steps`` (DDIM steps of the diffusion backend,
     default 8; the models page measures 20); ``tau_u``, ``tau_s`` (AIS thresholds, calibrated on
-    train episodes), ``inpaint_every``, ``paf_weights``, ``threshold`` (the localizer's evidence
-    threshold, default: its calibrated one), ``commonsense`` (ESC-style evidence as a reasoner
-    cue and the immediate goal's landmarks), ``seed``; R2R: ``route`` and ``parser`` as in ``cow``
-    (:mod:`vista_mani.agents.nav.route_follow`).
+    train episodes), ``inpaint_every``, ``paf_weights``, ``reject_support`` (the ``rules``
+    reasoner's stage-2 rejection level: filter support below it rejects), ``threshold`` (the
+    localizer's evidence threshold, default: its calibrated one), ``commonsense`` (ESC-style
+    evidence as a reasoner cue and the immediate goal's landmarks), ``seed``; R2R: ``route`` and
+    ``parser`` as in ``cow`` (:mod:`vista_mani.agents.nav.route_follow`).
     """
 
     def __init__(
@@ -136,6 +137,7 @@ class VistaPolicy(CowPolicy):
         inpaint_every: int = 8,
         imagine_steps: int = 8,
         paf_weights: str | None = None,
+        reject_support: float | None = None,
         threshold: float | None = None,
         commonsense: bool = True,
         seed: int = 0,
@@ -174,7 +176,7 @@ class VistaPolicy(CowPolicy):
         self.timer = StageTimer()
         self.localizer = VistaPerception(self._perceive)
         self.reasoner = build_reasoner(
-            reasoner, reasoner_path, reasoner_lora, reasoner_url, reasoner_model
+            reasoner, reasoner_path, reasoner_lora, reasoner_url, reasoner_model, reject_support
         )
         self.captioner = TemplateCaptioner(localizer=self.localizer.text)
         self.alignment: ImagineAndAlign | None = None

@@ -31,10 +31,22 @@ def make_reasoner(name: str, **options: Any) -> Reasoner:
 
 
 def build_reasoner(
-    name: str, path: str | None, lora: str | None, url: str | None, model: str
+    name: str,
+    path: str | None,
+    lora: str | None,
+    url: str | None,
+    model: str,
+    reject_support: float | None = None,
 ) -> Reasoner:
-    """The reasoner the policy options ask for; a missing or bad option is a PolicyOptionError."""
+    """The reasoner the policy options ask for; a missing or bad option is a PolicyOptionError.
+    ``reject_support``: the ``rules`` backend's stage-2 rejection level (None: its default)."""
     opts: dict[str, Any] = {}
+    if reject_support is not None:
+        if name != "rules":
+            raise PolicyOptionError(f"option reject_support: only for reasoner=rules, not {name}")
+        if not 0.0 <= float(reject_support) <= 1.0:
+            raise PolicyOptionError(f"option reject_support={reject_support}: must be in [0, 1]")
+        opts["reject_support"] = float(reject_support)
     if name == "hf":
         if not path:
             raise PolicyOptionError("reasoner=hf needs reasoner_path=DIR (a local causal LM)")
