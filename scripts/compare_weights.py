@@ -23,10 +23,13 @@ from vista_mani.paths import model_file
 OUT = model_file("reproductions.json")
 
 
-def state_of(path: str) -> dict:
+def load(path: str) -> dict:
+    return torch.load(path, map_location="cpu", weights_only=False)
+
+
+def state_of(path: str, blob: dict) -> dict:
     """The tensors of a weights file: ``state`` (imaginer, filter, localizer v1) or ``state_dict``
     (localizer v2, :mod:`vista_mani.agents.weights_file`)."""
-    blob = torch.load(path, map_location="cpu", weights_only=False)
     for key in ("state", "state_dict"):
         if isinstance(blob, dict) and key in blob:
             return blob[key]
@@ -42,7 +45,8 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=None, help="the replay's training time")
     ap.add_argument("--out", default=str(OUT))
     a = ap.parse_args()
-    sa, sb = state_of(a.shipped), state_of(a.replayed)
+    ba, bb = load(a.shipped), load(a.replayed)
+    sa, sb = state_of(a.shipped, ba), state_of(a.replayed, bb)
     if set(sa) != set(sb):
         print(f"tensor names differ: {sorted(set(sa) ^ set(sb))[:5]} ...", file=sys.stderr)
         return 1
@@ -60,11 +64,8 @@ def main() -> int:
         "shipped": Path(a.shipped).name,
     }
     # localizer v2 also ships per-class thresholds tuned after training: they must match too
-    ta, tb = (
-        torch.load(p, map_location="cpu", weights_only=False) for p in (a.shipped, a.replayed)
-    )
-    if isinstance(ta, dict) and "thresholds" in ta:
-        entry["thresholds_equal"] = ta["thresholds"] == tb.get("thresholds")
+    if "thresholds" in ba:
+        entry["thresholds_equal"] = ba["thresholds"] == bb.get("thresholds")
     out = Path(a.out)
     data = json.loads(out.read_text()) if out.is_file() else {}
     data[a.name] = entry

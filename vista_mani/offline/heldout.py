@@ -23,6 +23,11 @@ HOLDOUT_EVERY = 10
 """Every this-many-th train apartment (sorted ids) is held out, as in the model trainers."""
 
 
+def held_out(names: set[str], every: int = HOLDOUT_EVERY) -> list[str]:
+    """Every ``every``-th of the sorted apartment ids, the trainers' held-out rule."""
+    return [s for i, s in enumerate(sorted(names)) if i % every == 0]
+
+
 def heldout_objectnav_ids(per_apartment: int = 8, every: int = HOLDOUT_EVERY) -> list[str]:
     """The held-out train ObjectNav episode ids (see the module docstring), in a fixed order."""
     eps = load_split("train").episodes
@@ -32,8 +37,7 @@ def heldout_objectnav_ids(per_apartment: int = 8, every: int = HOLDOUT_EVERY) ->
             f"per_apartment={per_apartment}: must be in [1, {len(cats)}] (one episode per "
             "category and apartment; more would repeat episodes)"
         )
-    scenes = sorted({e["scene"] for e in eps})
-    held = [s for i, s in enumerate(scenes) if i % every == 0]
+    held = held_out({e["scene"] for e in eps}, every)
     first: dict[tuple[str, str], str] = {}
     for e in eps:
         first.setdefault((e["scene"], e["object_type"]), e["id"])
@@ -51,8 +55,7 @@ def heldout_pasture_ids(
 ) -> list[str]:
     """The first ``per_apartment`` episodes of each held-out apartment in ``train_<split>``."""
     eps = load_split(f"train_{split}", task="langobjectnav").episodes
-    bases = sorted({e["scene"].split("~")[0] for e in eps})
-    held = {b for i, b in enumerate(bases) if i % every == 0}
+    held = set(held_out({e["scene"].split("~")[0] for e in eps}, every))
     out: dict[str, list[str]] = {}
     for e in eps:
         base = e["scene"].split("~")[0]

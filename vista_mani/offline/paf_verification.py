@@ -7,7 +7,8 @@ class (>= :data:`.paf_hard_negatives.MIN_DETECT` pixels at the calibrated 0.5):
 * **true** when >= 30 % of the detected pixels are the class, **false alarm** when the frame has no
   pixel of it (in between: left out);
 * the filter's **agreement** = the share of the detected pixels its dilated mask marks (the
-  agent's :meth:`VistaPolicy._agreement`), and its **peak** probability over them.
+  agent's own :func:`vista_mani.agents.vista.perception.filter_agreement`), and its **peak**
+  probability over them.
 
 Printed: the AUC of each for true vs false alarm and, per agreement level, the share of true
 detections and of false alarms that pass. Frames of the held-out TRAIN apartments (choices may be
@@ -28,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+DATA = "runs/semantic_data"
 TRUE_SHARE = 0.3
 """Share of the detected pixels on the class that makes a detection true."""
 LEVELS = (0.1, 0.2, 0.35, 0.5)
@@ -41,16 +43,6 @@ def auc(pos: np.ndarray, neg: np.ndarray) -> float:
     gt = (pos[:, None] > neg[None]).mean()
     eq = (pos[:, None] == neg[None]).mean()
     return float(gt + 0.5 * eq)
-
-
-def agreement(attention: np.ndarray, detected: np.ndarray, threshold: float) -> float:
-    """The agent's agreement cue: the share of ``detected`` pixels the dilated A_t mask marks."""
-    from scipy import ndimage
-
-    from vista_mani.agents.vista.agent import AGREEMENT_DILATION
-
-    mask = ndimage.binary_dilation(attention >= threshold, iterations=AGREEMENT_DILATION)
-    return float(mask[detected].mean())
 
 
 def summarize(events: list[dict]) -> dict:
@@ -73,18 +65,25 @@ def summarize(events: list[dict]) -> dict:
     return out
 
 
-def measure(weights: str, split: str, frames: int, seed: int, progress: bool = True) -> dict:
+def measure(
+    weights: str, split: str, frames: int, seed: int, data: str = DATA, progress: bool = True
+) -> dict:
     import torch
     import torch.nn.functional as F
 
     from vista_mani.agents.localizers.semantic import default_weights_path, shared_weights
     from vista_mani.agents.vista.models.paf import load_weights, to_input
+    from vista_mani.agents.vista.perception import filter_agreement
+    from vista_mani.offline.heldout import HOLDOUT_EVERY
     from vista_mani.offline.paf_goal_data import goal_words, load_frames
     from vista_mani.offline.paf_hard_negatives import MIN_DETECT, detected_masks
     from vista_mani.offline.semantic_train import holdout_mask, n_objects
 
-    fr = load_frames(Path("runs/semantic_data") / f"{split}.npz")
-    pool = np.arange(len(fr["inst"])) if split == "val" else np.flatnonzero(holdout_mask(fr, 10))
+    fr = load_frames(Path(data) / f"{split}.npz")
+    if split == "val":
+        pool = np.arange(len(fr["inst"]))
+    else:
+        pool = np.flatnonzero(holdout_mask(fr, HOLDOUT_EVERY))
     rng = np.random.default_rng(seed)
     idx = np.sort(rng.choice(pool, size=min(frames, len(pool)), replace=False))
     classes = shared_weights(default_weights_path()).classes
@@ -120,7 +119,7 @@ def measure(weights: str, split: str, frames: int, seed: int, progress: bool = T
                     {
                         "kind": kind,
                         "class": classes[c],
-                        "agreement": agreement(a, det, threshold),
+                        "agreement": filter_agreement(a, det, threshold),
                         "peak": float(a[det].max()),
                     }
                 )
@@ -135,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--weights", default=str(DEFAULT_WEIGHTS))
+    p.add_argument("--data", default=DATA, help="`vista-mani data semantic` output folder")
     p.add_argument("--split", default="train", choices=("train", "val"))
     p.add_argument("--frames", type=int, default=1500)
     p.add_argument("--seed", type=int, default=0)
@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    res = measure(a.weights, a.split, a.frames, a.seed, not a.no_progress)
+    res = measure(a.weights, a.split, a.frames, a.seed, a.data, not a.no_progress)
     text = json.dumps(res, indent=1)
     if a.out:
         Path(a.out).write_text(text + "\n")

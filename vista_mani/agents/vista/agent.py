@@ -42,7 +42,6 @@ from dataclasses import asdict, replace
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
 from vista_mani.agents.api import PolicyOptionError, TaskSpec
 from vista_mani.agents.nav.cow import CowPolicy
@@ -60,6 +59,7 @@ from vista_mani.agents.vista.perception import (
     VistaPerception,
     as_rgb8,
     describe_attention,
+    filter_agreement,
 )
 from vista_mani.agents.vista.reasoning.base import (
     CLOSER,
@@ -91,10 +91,6 @@ REASK_STEPS = 8
 """An approach decision stands this many steps unless the goal map's instances change."""
 SET_ASIDE_STEPS = 40
 """An instance that stage 2 rejects for approach is set aside for this many steps."""
-AGREEMENT_DILATION = 3
-"""Pixels A_t's mask grows by before it is compared with the localizer's detected pixels."""
-
-
 ROUTE_REASONER_WEIGHT = 100.0
 """The route follower's ``base_weight`` under VISTA: metres from the reasoner's first frontier to
 its last, so that the reasoner (which weighs the follower's route cost like distance, next to its
@@ -371,10 +367,7 @@ class VistaPolicy(CowPolicy):
         det = self._evidence >= self.threshold
         if not det.any():
             return -1.0
-        mask = ndimage.binary_dilation(
-            self._attention >= self.alignment.threshold, iterations=AGREEMENT_DILATION
-        )
-        return float(mask[det].mean())
+        return filter_agreement(self._attention, det, self.alignment.threshold)
 
     def _memory_support(self, inst: GoalInstance) -> float:
         """The alignment memory's mean probability over the instance's cells; -1 when there is no

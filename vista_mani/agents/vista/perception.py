@@ -67,6 +67,19 @@ def describe_attention(amap: np.ndarray, threshold: float) -> str:
     return f"the mask highlights the {height} {side} of the view ({100 * frac:.0f} % of pixels)"
 
 
+AGREEMENT_DILATION = 3
+"""Pixels A_t's mask grows by before it is compared with the localizer's detected pixels."""
+
+
+def filter_agreement(attention: np.ndarray, detected: np.ndarray, threshold: float) -> float:
+    """The share of ``detected`` pixels (non-empty) that A_t's mask at ``threshold``, dilated by
+    :data:`AGREEMENT_DILATION`, also marks: stage 2's check of a detection against the filter."""
+    from scipy import ndimage
+
+    mask = ndimage.binary_dilation(attention >= threshold, iterations=AGREEMENT_DILATION)
+    return float(mask[detected].mean())
+
+
 class VistaPerception(Localizer):
     """The localizer slot of the CoW stack: ``relevance`` is VISTA's verified goal evidence.
 
