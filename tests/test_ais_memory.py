@@ -78,6 +78,18 @@ def test_refresh_due_rules():
     assert ais.refresh_due("dynamic", "static", 3, 8, have_view=True)
     assert ais.refresh_due("dynamic", "dynamic", 11, 8, have_view=True, last_refresh=3)
     assert not ais.refresh_due("dynamic", "dynamic", 10, 8, have_view=True, last_refresh=3)
+    # re-entering dynamic mode reuses a drawing less than a period old, redraws an older one
+    assert not ais.refresh_due("dynamic", "static", 6, 8, have_view=True, last_refresh=3)
+    assert ais.refresh_due("dynamic", "static", 12, 8, have_view=True, last_refresh=3)
+
+
+def test_mode_flapping_redraws_at_most_once_per_period():
+    s = ais.ImaginationScheduler(0.5, 0.8)
+    redraws = []
+    for t in range(24):  # s_t alternates around tau_s: the mode switches every step
+        s.update((0.5 * t, 0.0), 0, entropy=0.2, similarity=0.9 if t % 2 else 0.6)
+        redraws.append(s.refresh_due(t, 8, have_view=t > 0))
+    assert redraws.count(True) == 3 and redraws.index(True) == 0
 
 
 def test_threshold_files_of_both_schemas_load(tmp_path):

@@ -185,6 +185,29 @@ def test_stop_goes_through_stage_two_and_the_filter_can_delay_it(models, box_wor
     assert solo[-1] == STOP_ACTION
 
 
+def test_stage_three_stops_facing_the_goal(models, box_world, run_episode):
+    """An accepted instance off-centre is faced (turn, tilt) before Stop; ``cot=false`` stops at
+    once, with the goal 30 deg off the image centre."""
+    from vista_mani.envs.actions import LOOK_DOWN
+    from vista_mani.envs.actions import STOP as STOP_ACTION
+
+    ends = {}
+    for cot in (True, False):
+        p = VistaPolicy(**models, cot=cot, spin_steps=0)
+        p.localizer.text.relevance = lambda obs: obs["test_mask"].astype(np.float32)
+        p.alignment.paf = _FixedFilter(1.0)
+        world = box_world.BoxWorld(
+            room=(-1.0, -1.5, 3.0, 1.5), boxes=((0.5, -0.8, 0.0, 0.7, -0.6, 0.6),), target=0
+        )
+        actions, pose, horizon = run_episode(p, world, max_steps=60)
+        assert actions[-1] == STOP_ACTION
+        off = (np.degrees(np.arctan2(-0.7 - pose.y, 0.6 - pose.x)) - pose.yaw + 180) % 360 - 180
+        ends[cot] = (actions, abs(off), horizon)
+    (with_cot, off_cot, tilt), (raw, off_raw, _) = ends[True], ends[False]
+    assert off_cot < 15 < off_raw and tilt > 0 and LOOK_DOWN in with_cot
+    assert len(with_cot) > len(raw)  # the extra turn and tilt are stage 3's
+
+
 def test_a_rejection_level_lets_the_filter_veto_the_stop(models, box_world, run_episode):
     from vista_mani.envs.actions import STOP as STOP_ACTION
 

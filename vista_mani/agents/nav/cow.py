@@ -354,8 +354,9 @@ class CowPolicy(BasePolicy):
             rf.observe(obs, pose, self.map, self.t)
 
         evidence = self._localize(obs, pose)
-        if self._should_stop(evidence, pose):
-            return STOP
+        stop = self._stop_action(evidence, pose, horizon)
+        if stop is not None:
+            return stop
         if rf is not None and rf.should_stop(self.goal_map, pose, self._active):
             return STOP
 
@@ -399,6 +400,10 @@ class CowPolicy(BasePolicy):
     def _active(self, inst: GoalInstance) -> bool:
         rf = self.route_follower
         return self._suspended_until.get(inst.id, -1) <= self.t and (rf is None or rf.admits(inst))
+
+    def _stop_action(self, evidence: FrameEvidence, pose: Pose2D, horizon: float) -> int | None:
+        """STOP when :meth:`_should_stop`, else None (VISTA's reasoner may turn to it first)."""
+        return STOP if self._should_stop(evidence, pose) else None
 
     def _should_stop(self, evidence: FrameEvidence, pose: Pose2D) -> bool:
         """A confirmed (not set aside) instance passes the close look in this frame."""

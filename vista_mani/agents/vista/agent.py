@@ -10,7 +10,7 @@ Per step (all from the agent's own sensors; nothing privileged):
    imagined once from the instruction. Dynamic mode: the *immediate* goal -- the furniture the goal
    is most likely near by the commonsense priors, skipping furniture already searched
    (:meth:`TemplateCaptioner.immediate`) -- imagined, and the current view inpainted with it every
-   ``inpaint_every`` steps.
+   ``inpaint_every`` steps (at most that often when the modes alternate).
 3. **Alignment**: the goal-conditioned filter gives A_t = PAF(O_t, I_SD, I_inpaint, goal text);
    A_t goes into the **alignment memory** (:mod:`vista_mani.agents.vista.alignment_memory`, log-odds
    with negative evidence), so that places out of view keep what the filter saw there. The
@@ -18,7 +18,8 @@ Per step (all from the agent's own sensors; nothing privileged):
 4. **Reasoning** over explore / approach / verify / stop
    (:mod:`vista_mani.agents.vista.reasoning`): *stop* -- when the goal map verifies an instance at
    close range, stage 2 checks it against A_t and the memory (accept, look closer, reject) and
-   Stop happens only when stage 3 chooses it; *approach* -- which goal-map instance to go for, or
+   Stop happens only when stage 3 chooses it, facing the instance (an accepted one off-centre is
+   turned to first; a first "look closer" looks again facing it); *approach* -- which goal-map instance to go for, or
    to keep exploring (an instance the filter has looked at and not aligned with is set aside);
    *explore* -- which of the four nearest frontiers, from A_t's peak in each direction, the
    memory near it, the immediate goal seen near it (dynamic mode), commonsense, distance and
@@ -70,6 +71,7 @@ from vista_mani.agents.vista.reasoning.base import (
 )
 from vista_mani.agents.vista.route_goal import route_immediate
 from vista_mani.envs.actions import ACTIONS
+from vista_mani.envs.actions import STOP as STOP_ACTION
 
 
 def direction_peak(amap: np.ndarray, bearing_deg: float, hfov_deg: float = 90.0) -> float:
@@ -91,6 +93,8 @@ REASK_STEPS = 8
 """An approach decision stands this many steps unless the goal map's instances change."""
 SET_ASIDE_STEPS = 40
 """An instance that stage 2 rejects for approach is set aside for this many steps."""
+ALIGN_TURNS = 3
+"""At most this many turns / tilts towards one instance before Stop (no oscillation)."""
 ROUTE_REASONER_WEIGHT = 100.0
 """The route follower's ``base_weight`` under VISTA: metres from the reasoner's first frontier to
 its last, so that the reasoner (which weighs the follower's route cost like distance, next to its
@@ -130,7 +134,7 @@ class VistaPolicy(CowPolicy):
         imagination_path: str | None = None,
         tau_u: float | None = None,
         tau_s: float | None = None,
-        inpaint_every: int = 8,
+        inpaint_every: int = 16,
         imagine_steps: int = 8,
         paf_weights: str | None = None,
         reject_support: float | None = None,
@@ -227,6 +231,7 @@ class VistaPolicy(CowPolicy):
         self._approach_t = -REASK_STEPS
         self._approach_choice: int | None = None  # instance id, or None = explore
         self._closer: dict[int, int] = {}  # "look closer" verdicts per instance
+        self._aligned: dict[int, int] = {}  # turns towards an instance before a stop decision
         self._trace: list[dict] = []
 
     @property
@@ -408,16 +413,18 @@ class VistaPolicy(CowPolicy):
             immediate=self._immediate[0] if self.ais.mode == "dynamic" else "",
         )
 
-    def _should_stop(self, evidence: FrameEvidence, pose: Pose2D) -> bool:
-        """Stop only through stage 3, after stage 2 checked the verified instance."""
-        verifying = [
-            inst
-            for inst in self.goal_map.targets(pose)
-            if self._active(inst) and self.goal_map.verify(inst.id, evidence, pose)
-        ]
-        if not verifying:
-            return False
-        inst = verifying[0]
+    def _stop_action(self, evidence: FrameEvidence, pose: Pose2D, horizon: float) -> int | None:
+        """The *stop* decision, after stage 2 checked the verified instance. Stage 3 stops only
+        facing it (a verified goal at the frame's edge fails the visibility test): an *accept*
+        off-centre first turns / tilts to it; a first *closer* looks again facing it, from here,
+        before trying another viewpoint (``cot=false``: Stop at once, as ``cow``)."""
+        inst = next(
+            (i for i in self.goal_map.targets(pose) if self._active(i)
+             and self.goal_map.verify(i.id, evidence, pose)),
+            None,
+        )  # fmt: skip
+        if inst is None:
+            return None
         agree, mem = self._agreement(), self._memory_support(inst)
         dist = float(evidence.instance_nearest.get(inst.id, inst.distance(pose)))
         attempts = self._closer.get(inst.id, 0)
@@ -436,8 +443,17 @@ class VistaPolicy(CowPolicy):
         )
         closer = Candidate(CLOSER, "look again from closer or from another viewpoint", (), "closer")
         out = self._call(self._input("stop", [stop, closer], f"step {self.t}"))
+        face = None
+        if self.use_cot and self._aligned.get(inst.id, 0) < ALIGN_TURNS:
+            face = self._face(inst, pose, horizon)
+        if face is not None and out.verdicts.get(STOP) != "reject":
+            self._aligned[inst.id] = self._aligned.get(inst.id, 0) + 1
+            self._closer[inst.id] = attempts + (out.choice != STOP)
+            self._target_id = inst.id
+            self._decisions[-1]["choice"] = f"face the instance, then {out.choice}"
+            return face
         if out.choice == STOP:
-            return True
+            return STOP_ACTION
         if out.verdicts.get(STOP) == "reject":
             self.goal_map.reject(inst.id)
             self._drop_target()
@@ -445,7 +461,7 @@ class VistaPolicy(CowPolicy):
             self._closer[inst.id] = attempts + 1
             self._target_id = inst.id
             self._failed_look(inst, pose)  # this viewpoint is used up: approach from another
-        return False
+        return None
 
     def _choose_target(self, pose: Pose2D) -> GoalInstance | None:
         """Stage 3 of an *approach* decision: an instance to go for, or None (keep exploring)."""
