@@ -122,6 +122,13 @@ VAL_INFORMED = [
     "the issue's val observations (ablations changing 0-8 of 36 val trajectories, the filter "
     "ignoring the goal); its weights and thresholds were set on the 48 held-out train episodes "
     "printed by `python -m vista_mani.offline.heldout` (apartments train_000, 010, ..., 050);",
+    "- issue 14, commit ed2cb86 (2026-12-17): no val run informed it. Stage 3 stops facing the "
+    "instance (an accepted one off-centre is turned to first; a first *look closer* looks again "
+    "facing it), and dynamic mode redraws at most once per `inpaint_every` (16) steps when the "
+    "modes alternate. Both came from VISTA's held-out train traces (stops beside the goal that "
+    "failed the visibility test; inpainting was the larger part of a decision's cost) and were "
+    "checked on the same 48 held-out train episodes: SR 83.3 -> 85.4, SPL 60.6 -> 63.9, no "
+    "episode lost;",
     "- issue 15 (routes): no val run informed it. The issue's own val_unseen numbers (search for "
     "the stopping landmark alone) motivated route following; its constants were chosen on the "
     "first 24 TRAIN routes, the parser on train instructions (a held-out-phrasing proxy built "
@@ -182,6 +189,12 @@ def objectnav_lines(section: ObjectNavSection | None) -> list[str]:
 
 def pasture_lines(section: PastureSection) -> list[str]:
     lines = ["## Pasture-style splits (`VistaLangObjectNav-v1`), SR / SPL (paired)", ""]
+    if all(split.vista is None for split in section.splits):
+        lines += [
+            "VISTA has not been run on the Pasture splits for this page (earlier runs, with "
+            "earlier models, are in the git history of docs/results.md).",
+            "",
+        ]
     lines += table_header(["split", "n", VISTA.label, *(b.label for b in BASELINES)])
     for split in section.splits:
         if split.vista is None:
@@ -203,7 +216,11 @@ def pasture_lines(section: PastureSection) -> list[str]:
 def r2r_lines(section: R2RSection | None) -> list[str]:
     lines = [f"## R2R-style routes (`VistaR2R-v1`, split `{R2R_SPLIT}`)", ""]
     if section is None:
-        return lines + ["VISTA has not been run on R2R yet.", ""]
+        return lines + [
+            "VISTA has not been run on R2R for this page (earlier runs, with earlier models, are "
+            "in the git history of docs/results.md).",
+            "",
+        ]
     lines += markdown_table(R2R_HEADER, (metric_cells(r, R2R_COLUMNS) for r in section.rows))
     if section.ablations is not None:
         lines += ["", f"Ablations on the first {section.ablation_routes} routes (paired):", ""]
