@@ -19,8 +19,8 @@ Per step (all from the agent's own sensors; nothing privileged):
    (:mod:`vista_mani.agents.vista.reasoning`): *stop* -- when the goal map verifies an instance at
    close range, stage 2 checks it against A_t and the memory (accept, look closer, reject) and
    Stop happens only when stage 3 chooses it, facing the instance (an accepted one off-centre is
-   turned to first; a first "look closer" looks again facing it); *approach* -- which goal-map instance to go for, or
-   to keep exploring (an instance the filter has looked at and not aligned with is set aside);
+   turned to first; a first "look closer" looks again facing it); *approach* -- which goal-map
+   instance to go for, or to keep exploring (an instance the filter has looked at and not aligned with is set aside);
    *explore* -- which of the four nearest frontiers, from A_t's peak in each direction, the
    memory near it, the immediate goal seen near it (dynamic mode), commonsense, distance and
    continuity. Stage 1 grounds the weights in the mode (final vs immediate goal).
@@ -418,11 +418,12 @@ class VistaPolicy(CowPolicy):
         facing it (a verified goal at the frame's edge fails the visibility test): an *accept*
         off-centre first turns / tilts to it; a first *closer* looks again facing it, from here,
         before trying another viewpoint (``cot=false``: Stop at once, as ``cow``)."""
-        inst = next(
-            (i for i in self.goal_map.targets(pose) if self._active(i)
-             and self.goal_map.verify(i.id, evidence, pose)),
-            None,
-        )  # fmt: skip
+        verifying = (
+            i
+            for i in self.goal_map.targets(pose)
+            if self._active(i) and self.goal_map.verify(i.id, evidence, pose)
+        )
+        inst = next(verifying, None)
         if inst is None:
             return None
         agree, mem = self._agreement(), self._memory_support(inst)
@@ -443,12 +444,11 @@ class VistaPolicy(CowPolicy):
         )
         closer = Candidate(CLOSER, "look again from closer or from another viewpoint", (), "closer")
         out = self._call(self._input("stop", [stop, closer], f"step {self.t}"))
-        face = None
-        if self.use_cot and self._aligned.get(inst.id, 0) < ALIGN_TURNS:
-            face = self._face(inst, pose, horizon)
+        turns = self._aligned.get(inst.id, 0)
+        face = self._face(inst, pose, horizon) if self.use_cot and turns < ALIGN_TURNS else None
         if face is not None and out.verdicts.get(STOP) != "reject":
-            self._aligned[inst.id] = self._aligned.get(inst.id, 0) + 1
-            self._closer[inst.id] = attempts + (out.choice != STOP)
+            self._aligned[inst.id] = turns + 1
+            self._closer[inst.id] = attempts + int(out.choice != STOP)
             self._target_id = inst.id
             self._decisions[-1]["choice"] = f"face the instance, then {out.choice}"
             return face

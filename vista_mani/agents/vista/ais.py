@@ -155,7 +155,7 @@ def refresh_due(
     dynamic mode redraws at once unless the last redraw is less than ``period`` steps old. Why
     that exception: the two modes alternate every few steps, and a redraw on every switch made
     inpainting (0.5-0.8 s per image on one CPU thread) the larger part of a decision's cost, while
-    replaying 48 held-out train episodes with redraws every 24 steps changed 2 trajectories."""
+    on 48 held-out train episodes this rule (period 16) changed 5 trajectories and no success."""
     if mode != "dynamic":
         return False
     if not have_view:

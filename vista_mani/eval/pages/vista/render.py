@@ -187,14 +187,13 @@ def objectnav_lines(section: ObjectNavSection | None) -> list[str]:
     return lines
 
 
+EARLIER = "(earlier runs, with earlier models, are in the git history of docs/results.md)"
+
+
 def pasture_lines(section: PastureSection) -> list[str]:
     lines = ["## Pasture-style splits (`VistaLangObjectNav-v1`), SR / SPL (paired)", ""]
     if all(split.vista is None for split in section.splits):
-        lines += [
-            "VISTA has not been run on the Pasture splits for this page (earlier runs, with "
-            "earlier models, are in the git history of docs/results.md).",
-            "",
-        ]
+        lines += [f"VISTA has not been run on the Pasture splits for this page {EARLIER}.", ""]
     lines += table_header(["split", "n", VISTA.label, *(b.label for b in BASELINES)])
     for split in section.splits:
         if split.vista is None:
@@ -216,11 +215,7 @@ def pasture_lines(section: PastureSection) -> list[str]:
 def r2r_lines(section: R2RSection | None) -> list[str]:
     lines = [f"## R2R-style routes (`VistaR2R-v1`, split `{R2R_SPLIT}`)", ""]
     if section is None:
-        return lines + [
-            "VISTA has not been run on R2R for this page (earlier runs, with earlier models, are "
-            "in the git history of docs/results.md).",
-            "",
-        ]
+        return lines + [f"VISTA has not been run on R2R for this page {EARLIER}.", ""]
     lines += markdown_table(R2R_HEADER, (metric_cells(r, R2R_COLUMNS) for r in section.rows))
     if section.ablations is not None:
         lines += ["", f"Ablations on the first {section.ablation_routes} routes (paired):", ""]
