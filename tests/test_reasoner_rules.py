@@ -128,3 +128,17 @@ def test_the_imagination_mode_grounds_the_weights():
     dyn = r.reason(_frontiers("dynamic"))
     assert dyn.choice == "B" and "counter" in dyn.trace[STAGES[0]]
     assert r.reason(_frontiers("dynamic"), cot=False).choice == "A"  # no grounding stage
+
+
+def test_dynamic_mode_follows_the_goal_priors_static_the_alignment():
+    # no immediate furniture seen yet: dynamic mode still ranks by where the goal is likely
+    # (commonsense), static by what the filter aligned; the same input, two choices
+    a = Candidate("A", "a", (("attention", 0.6), ("evidence", 0.6), ("commonsense", -0.5)))
+    b = Candidate("B", "b", (("commonsense", 1.0),))
+    inp = {"instruction": "mug", "candidates": (a, b), "caption": "x"}
+    r = RulesReasoner()
+    assert r.reason(ReasoningInput(**inp, mode="static")).choice == "A"
+    assert r.reason(ReasoningInput(**inp, mode="dynamic")).choice == "B"
+    # with the static commonsense weight in both modes the difference is gone
+    same = RulesReasoner(dynamic_commonsense=0.5)
+    assert same.reason(ReasoningInput(**inp, mode="dynamic")).choice == "A"

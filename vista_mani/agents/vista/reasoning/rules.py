@@ -10,7 +10,11 @@ The three stages change decisions, not only the text:
    direction, ``memory`` = the alignment memory's peak near a frontier, which also covers what is
    out of view) weigh fully. In *dynamic* mode the target is the immediate goal (the furniture the
    goal is likely near): ``immediate`` (that furniture was seen near the frontier) weighs
-   ``immediate_weight`` and the alignment cues ``dynamic_alignment`` of their weight. On a route
+   ``immediate_weight``, ``commonsense`` (the priors of where the goal is likely, which is what
+   the immediate goal stands for while that furniture is not yet seen) ``dynamic_commonsense``
+   instead of ``commonsense_weight``, and the alignment cues ``dynamic_alignment`` of their
+   weight. So the two modes rank frontiers differently: static follows what the filter aligned,
+   dynamic where the goal's surroundings are likely. On a route
    the immediate goal is the current sub-instruction's place, and ``route_cost_m`` (the metres the
    route follower adds to a frontier's distance: 2 m per right angle off the route heading, 4 m
    back in the room the route left) weighs ``route_weight`` per metre in both modes, by default
@@ -61,6 +65,7 @@ class RulesReasoner(Reasoner):
         immediate_weight: float = 1.5,
         route_weight: float = 0.25,
         dynamic_alignment: float = 0.5,
+        dynamic_commonsense: float = 1.5,
         distance_weight: float = 0.25,
         consistency: float = 0.6,
         temperature: float = 0.5,
@@ -82,6 +87,7 @@ class RulesReasoner(Reasoner):
             "previous": float(consistency),
         }
         self.dynamic_alignment = float(dynamic_alignment)
+        self.dynamic_commonsense = float(dynamic_commonsense)
         self.temperature = float(temperature)
         self.verify_ratio = float(verify_ratio)
         self.accept_support = float(accept_support)
@@ -96,6 +102,7 @@ class RulesReasoner(Reasoner):
             "backend": self.name,
             **self.w,
             "dynamic_alignment": self.dynamic_alignment,
+            "dynamic_commonsense": self.dynamic_commonsense,
             "temperature": self.temperature,
             "verify_ratio": self.verify_ratio,
             "accept_support": self.accept_support,
@@ -113,6 +120,7 @@ class RulesReasoner(Reasoner):
         if grounded and inp.mode == "dynamic":
             w["attention"] *= self.dynamic_alignment
             w["memory"] *= self.dynamic_alignment
+            w["commonsense"] = self.dynamic_commonsense
         else:
             w["immediate"] = 0.0
         return w
