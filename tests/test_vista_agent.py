@@ -80,6 +80,30 @@ def _signature(p, actions) -> tuple:
     return (tuple(actions), tuple(r["caption"] for r in tr), tuple(r["attention"] for r in tr))
 
 
+def test_imagination_is_reused_across_episodes_without_changing_them(
+    models, box_world, run_episode
+):
+    """A worker's policy keeps I_SD per caption across episodes: the second episode draws no
+    image and decides exactly as a fresh policy does."""
+    world = box_world.BoxWorld(**WORLD)
+
+    def episode(p):
+        actions, _, _ = run_episode(p, world, max_steps=20)
+        tr = p.episode_trace()
+        return (
+            actions,
+            [(r["mode"], r["caption"], r["attention"]) for r in tr],
+            sum(r["latency_ms"].get("imagine", 0.0) for r in tr),
+        )
+
+    p = VistaPolicy(**models, inpaint_every=3)
+    a1, t1, drawn1 = episode(p)
+    a2, t2, drawn2 = episode(p)
+    a3, t3, _ = episode(VistaPolicy(**models, inpaint_every=3))
+    assert a1 == a2 == a3 and t1 == t2 == t3
+    assert drawn1 > 0 and drawn2 == 0
+
+
 def test_each_ablation_changes_captions_attention_or_actions(play):
     # thresholds that let the scheduler choose static (so that ais=false has something to remove)
     full_p, full_a = play(steps=25, tau_u=0.99, tau_s=-1.0)

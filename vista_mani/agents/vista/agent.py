@@ -23,7 +23,8 @@ Per step (all from the agent's own sensors; nothing privileged):
    instance to go for, or to keep exploring (an instance the filter has looked at and not aligned with is set aside);
    *explore* -- which of the four nearest frontiers, from A_t's peak in each direction, the
    memory near it, the immediate goal seen near it (dynamic mode), commonsense, distance and
-   continuity. Stage 1 grounds the weights in the mode (final vs immediate goal).
+   continuity. Stage 1 grounds the weights in the mode: static follows the final goal's
+   alignment, dynamic the immediate goal and the priors of where the goal is likely.
 5. The CoW stack turns the choice into discrete actions.
 
 Ablations: ``imagination=false`` (blank imagined inputs, no immediate goal, no s_t: the scheduler

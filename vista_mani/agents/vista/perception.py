@@ -17,6 +17,7 @@ Nothing here reads privileged observations.
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any
 
@@ -66,6 +67,9 @@ def describe_attention(amap: np.ndarray, threshold: float) -> str:
     height = "upper" if cy < 0.38 else "lower" if cy > 0.62 else "middle"
     return f"the mask highlights the {height} {side} of the view ({100 * frac:.0f} % of pixels)"
 
+
+IMAGINED_CACHE = 256
+"""Imagined images (32 x 32) a worker keeps across episodes, least recently used dropped."""
 
 AGREEMENT_DILATION = 3
 """Pixels A_t's mask grows by before it is compared with the localizer's detected pixels."""
@@ -126,6 +130,11 @@ class ImagineAndAlign:
         self.imaginer = imaginer
         self.captioner = captioner
         self.seed = int(seed)
+        # I_SD per caption and the filter's embedding of each, kept across episodes: an image
+        # depends only on (caption, seed), so a worker that meets "a kitchen with a counter" again
+        # reuses it (the same image, drawn once per worker instead of once per episode)
+        self._imagined: OrderedDict[str, np.ndarray] = OrderedDict()
+        self._embedded: dict[str, Any] = {}
         self.reset()
 
     @property
@@ -133,10 +142,14 @@ class ImagineAndAlign:
         return self.imaginer is not None
 
     def reset(self) -> None:
+        owner = (id(self.imaginer), id(self.paf))  # a swapped model invalidates the cache
+        if getattr(self, "_cache_owner", None) != owner:
+            self._imagined.clear()
+            self._embedded.clear()
+            self._cache_owner = owner
         self.caption = ""
         self.goal_caption = ""
         self.inpainted: np.ndarray | None = None  # I_inpaint
-        self._imagined: dict[str, np.ndarray] = {}  # I_SD per caption
         self._inpaint_count = 0
         self._features = None  # the filter's encoding of (I_SD, I_inpaint)
         self._features_key: tuple | None = None
@@ -156,6 +169,9 @@ class ImagineAndAlign:
             self._imagined[caption] = self.timer.run(
                 "imagine", self.imaginer.imagine, caption, caption_seed(caption) ^ self.seed
             )
+            if len(self._imagined) > IMAGINED_CACHE:
+                self._embedded.pop(self._imagined.popitem(last=False)[0], None)
+        self._imagined.move_to_end(caption)
         return self._imagined[caption]
 
     def goal_text_features(self, goal: str) -> Any:
@@ -225,9 +241,11 @@ class ImagineAndAlign:
         if not self.goal_caption:  # the final goal, imagined once per episode
             self.goal_caption = self.captioner.static(goal, category)
             image = self._imagine_caption(self.goal_caption)
-            self._goal_embedding = self.timer.run(
-                "filter_encode", self.paf.embed, to_input(image[None], side)
-            )
+            if self.goal_caption not in self._embedded:
+                self._embedded[self.goal_caption] = self.timer.run(
+                    "filter_encode", self.paf.embed, to_input(image[None], side)
+                )
+            self._goal_embedding = self._embedded[self.goal_caption]
         caption = self.goal_caption
         if mode == "dynamic" and immediate_caption:
             caption = immediate_caption

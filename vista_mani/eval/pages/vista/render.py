@@ -129,6 +129,12 @@ VAL_INFORMED = [
     "failed the visibility test; inpainting was the larger part of a decision's cost) and were "
     "checked on the same 48 held-out train episodes: SR 83.3 -> 85.4, SPL 60.6 -> 63.9, no "
     "episode lost;",
+    "- issue 14, commit f1bc2e1 (2026-12-17): dynamic mode weighs the commonsense cue (where the "
+    "goal's surroundings are likely) 1.5 instead of 0.5. It answers a val measurement: `ais=false` "
+    "changed only 7 of 36 val trajectories at ed2cb86. The weight was chosen on held-out train: "
+    "on the 1,575 explore decisions of VISTA's 48 held-out traces the two modes chose differently "
+    "in 118 (weight 0.5) and 286 (1.5); closed loop on the 48, SR 85.4 -> 87.5, SPL 63.9 -> 66.5, "
+    "and `ais=false` changes 13 of the 48 trajectories;",
     "- issue 15 (routes): no val run informed it. The issue's own val_unseen numbers (search for "
     "the stopping landmark alone) motivated route following; its constants were chosen on the "
     "first 24 TRAIN routes, the parser on train instructions (a held-out-phrasing proxy built "
