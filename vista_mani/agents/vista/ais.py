@@ -10,8 +10,8 @@ Two signals, both measured every step whatever the mode:
   Turning in place does not move the agent, so the scheduler records a position only when it
   differs from the previous one: a spin is no "revisit".
 * **s_t, visual-semantic similarity**: the cosine of the filter encoder's embeddings of the current
-  view O_t and I_SD, the imagination of the *final* goal (drawn once per episode from the
-  instruction). The agent sets it every step, before :meth:`ImaginationScheduler.update`, in every
+  view O_t and I_SD, the imagination of the *final* goal (from the instruction; fixed within an
+  episode). The agent sets it every step, before :meth:`ImaginationScheduler.update`, in every
   mode; it never comes from the image of the mode just chosen (which made a static step lower s_t
   and force dynamic mode next).
 

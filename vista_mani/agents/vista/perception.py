@@ -1,8 +1,9 @@
 """VISTA's perception: the goal detector, imagination and alignment of one step.
 
 - **Goal detector**: the learned localizer's map L_t of the goal (what the goal map integrates).
-- **Imagination** (:class:`ImagineAndAlign`): the *final* goal is imagined once per episode from
-  the instruction (the static caption, e.g. "a kitchen with a counter and a mug"); its filter
+- **Imagination** (:class:`ImagineAndAlign`): the *final* goal is imagined from the instruction
+  (the static caption, e.g. "a kitchen with a counter and a mug"; once per caption and worker,
+  an image depends only on caption and seed); its filter
   embedding gives s_t every step, whatever the mode. **Static** mode aligns with that image.
   **Dynamic** mode imagines the *immediate* goal (the furniture the goal is likely near, chosen by
   the agent from the commonsense priors) and inpaints the current view with it every refresh; the
@@ -238,7 +239,7 @@ class ImagineAndAlign:
         from vista_mani.agents.vista.models.paf import to_input
 
         side = self.paf.cfg.image_size
-        if not self.goal_caption:  # the final goal, imagined once per episode
+        if not self.goal_caption:  # the final goal, once per episode (drawn once per caption)
             self.goal_caption = self.captioner.static(goal, category)
             image = self._imagine_caption(self.goal_caption)
             if self.goal_caption not in self._embedded:
