@@ -213,3 +213,19 @@ def test_table_cells() -> None:
     assert format_ci(None) == "-" and format_ci({"mean": None}) == "-"
     assert markdown_table(["a", "b"], [[1, "x"]]) == ["| a | b |", "|---|---|", "| 1 | x |"]
     assert not_run_row("s", 2) == "| s | - | not run yet | | |"
+
+
+def test_component_findings_say_plainly_whether_a_component_helps() -> None:
+    from vista_mani.eval.pages.vista.model import AblationRow, Row
+    from vista_mani.eval.pages.vista.render import component_finding
+
+    row = Row("VISTA filter=false", [{}] * 36, {})
+
+    def finding(lo: float, mean: float, hi: float) -> str:
+        return component_finding(AblationRow(row.label, row, PairedDiff(mean, lo, hi), 9))
+
+    assert "filter (`filter=false`): the component **helps**" in finding(-9.0, -5.0, -1.0)
+    assert "**hurts** here" in finding(1.0, 5.0, 9.0)
+    plain = finding(0.0, 5.6, 13.9)
+    assert "**no measurable help** on 36 episodes" in plain and "succeeds in more" in plain
+    assert "it changed 9 of 36 trajectories" in plain

@@ -16,6 +16,7 @@ from vista_mani.eval.pages.vista.episodes import outcome
 from vista_mani.eval.pages.vista.model import (
     BUCKET_NAMES,
     FAILURE_MODES,
+    AblationRow,
     ObjectNavSection,
     PairedDiff,
     PastureSection,
@@ -147,6 +148,23 @@ VAL_INFORMED = [
 ]
 
 
+def component_finding(a: AblationRow) -> str:
+    """One plain sentence: does the component this ablation removes help, on this table?"""
+    d, n = a.vs_vista, a.row.n
+    flag = a.label.removeprefix("VISTA ").split(" (")[0]
+    what = f"{flag.split('=')[0]} (`{flag}`)"
+    changed = f"it changed {a.differing} of {n} trajectories"
+    if d.hi < 0:
+        return f"- {what}: the component **helps**: removing it costs {signed_diff(d)} points; {changed}."
+    if d.lo > 0:
+        return f"- {what}: the component **hurts** here: removing it gains {signed_diff(d)} points; {changed}."
+    side = "more" if d.mean > 0 else "fewer" if d.mean < 0 else "as many"
+    return (
+        f"- {what}: **no measurable help** on {n} episodes: without it VISTA succeeds in {side} "
+        f"episodes ({signed_diff(d)} points, the interval includes 0); {changed}."
+    )
+
+
 def objectnav_lines(section: ObjectNavSection | None) -> list[str]:
     lines = ["## Val ObjectNav (`VistaObjectNav-v1`, split `val`)", ""]
     if section is None:
@@ -175,7 +193,8 @@ def objectnav_lines(section: ObjectNavSection | None) -> list[str]:
         "often the ablated component changed what the agent did at all.",
         "",
     ]
-    lines += ["### Per category (val ObjectNav, SR %)", ""]
+    lines += [component_finding(a) for a in section.ablations if a.row is not None]
+    lines += ["", "### Per category (val ObjectNav, SR %)", ""]
     lines += markdown_table(
         ["category", *section.category_columns],
         ([r.label] + [share_cell(c.pct, c.n, True) for c in r.cells] for r in section.categories),
