@@ -20,7 +20,8 @@ Per step (all from the agent's own sensors; nothing privileged):
    close range, stage 2 checks it against A_t and the memory (accept, look closer, reject) and
    Stop happens only when stage 3 chooses it, facing the instance (an accepted one off-centre is
    turned to first; a first "look closer" looks again facing it); *approach* -- which goal-map
-   instance to go for, or to keep exploring (an instance the filter has looked at and not aligned with is set aside);
+   instance to go for, or to keep exploring (an instance the filter has looked at and not
+   aligned with is set aside);
    *explore* -- which of the four nearest frontiers, from A_t's peak in each direction, the
    memory near it, the immediate goal seen near it (dynamic mode), commonsense, distance and
    continuity. Stage 1 grounds the weights in the mode: static follows the final goal's

@@ -136,6 +136,7 @@ class ImagineAndAlign:
         # reuses it (the same image, drawn once per worker instead of once per episode)
         self._imagined: OrderedDict[str, np.ndarray] = OrderedDict()
         self._embedded: dict[str, Any] = {}
+        self._cache_owner: tuple[int, int] | None = None  # the models the cache was drawn with
         self.reset()
 
     @property
@@ -144,7 +145,7 @@ class ImagineAndAlign:
 
     def reset(self) -> None:
         owner = (id(self.imaginer), id(self.paf))  # a swapped model invalidates the cache
-        if getattr(self, "_cache_owner", None) != owner:
+        if self._cache_owner != owner:
             self._imagined.clear()
             self._embedded.clear()
             self._cache_owner = owner
