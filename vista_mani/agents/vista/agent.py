@@ -54,7 +54,7 @@ from vista_mani.agents.nav.mapping import Pose2D
 from vista_mani.agents.vista.ais import ImaginationScheduler, resolve_thresholds
 from vista_mani.agents.vista.alignment_memory import AlignmentMemory
 from vista_mani.agents.vista.captions.template import TemplateCaptioner
-from vista_mani.agents.vista.components import build_imaginer, build_reasoner
+from vista_mani.agents.vista.components import build_filter, build_imaginer, build_reasoner
 from vista_mani.agents.vista.immediate import furniture_points, searched_furniture
 from vista_mani.agents.vista.perception import (
     ImagineAndAlign,
@@ -114,8 +114,9 @@ class VistaPolicy(CowPolicy):
     ``reasoner_url``, ``reasoner_model``; ``imagination_backend`` (``diffusion`` / ``retrieval`` /
     ``sd15``) with ``imagination_path`` and ``imagine_steps`` (DDIM steps of the diffusion backend,
     default 8; the models page measures 20); ``tau_u``, ``tau_s`` (AIS thresholds, calibrated on
-    train episodes), ``inpaint_every``, ``paf_weights``, ``reject_support`` (the ``rules``
-    reasoner's stage-2 rejection level: filter support below it rejects), ``threshold`` (the
+    train episodes), ``inpaint_every``, ``paf_weights``, ``filter_precision`` (``int8`` or
+    ``fp32``; default int8 for the shipped filter, fp32 with ``paf_weights``), ``reject_support``
+    (the ``rules`` reasoner's stage-2 rejection level: filter support below it rejects), ``threshold`` (the
     localizer's evidence threshold, default: its calibrated one), ``commonsense`` (ESC-style
     evidence as a reasoner cue and the immediate goal's landmarks), ``seed``; R2R: ``route`` and
     ``parser`` as in ``cow`` (:mod:`vista_mani.agents.nav.route_follow`).
@@ -139,6 +140,7 @@ class VistaPolicy(CowPolicy):
         inpaint_every: int = 16,
         imagine_steps: int = 8,
         paf_weights: str | None = None,
+        filter_precision: str | None = None,
         reject_support: float | None = None,
         threshold: float | None = None,
         commonsense: bool = True,
@@ -184,9 +186,7 @@ class VistaPolicy(CowPolicy):
         self.alignment: ImagineAndAlign | None = None
         self.memory: AlignmentMemory | None = None
         if self.use_imagination or self.use_filter:
-            from vista_mani.agents.vista.models.paf import DEFAULT_WEIGHTS, load_weights
-
-            paf, paf_threshold = load_weights(paf_weights or DEFAULT_WEIGHTS)
+            paf, paf_threshold = build_filter(paf_weights, filter_precision)
             imaginer = None
             if self.use_imagination:
                 imaginer = build_imaginer(imagination_backend, imagination_path, imagine_steps)

@@ -69,3 +69,34 @@ def build_imaginer(backend: str, path: str | None, steps: int) -> Imaginer:
         if path:
             options["weights"] = path
     return make_imaginer(backend, **options)
+
+
+FILTER_PRECISIONS = ("int8", "fp32")
+
+
+def build_filter(weights: str | None, precision: str | None, int8_weights: str | None = None):
+    """(alignment filter, pixel threshold): the fp32 filter from ``weights`` (default the shipped
+    ``paf.pt``), run in ``precision``: ``int8`` loads the quantized convolutions calibrated for
+    exactly that fp32 file (:mod:`vista_mani.agents.vista.models.paf_int8`). ``None`` (the
+    option's default): int8 for the shipped filter, fp32 for ``weights=PATH`` (a filter of one's
+    own has no calibration until ``paf_quantize`` makes one)."""
+    from vista_mani.agents.vista.models.paf import DEFAULT_WEIGHTS, load_weights
+
+    if precision is None:
+        precision = "fp32" if weights else "int8"
+    if precision not in FILTER_PRECISIONS:
+        raise PolicyOptionError(
+            f"option filter_precision={precision!r}: must be one of {', '.join(FILTER_PRECISIONS)}"
+        )
+    path = weights or DEFAULT_WEIGHTS
+    paf, threshold = load_weights(path)
+    if precision == "int8":
+        from vista_mani.agents.vista.models import paf_int8
+
+        try:
+            paf = paf_int8.load_int8(
+                int8_weights or paf_int8.DEFAULT_INT8, paf, paf_int8.file_sha256(path)
+            )
+        except paf_int8.QuantizationError as e:
+            raise PolicyOptionError(f"option filter_precision=int8: {e}") from e
+    return paf, threshold

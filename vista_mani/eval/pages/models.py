@@ -9,6 +9,7 @@ from pathlib import Path
 from vista_mani.envs.scenes.assets.uncommon import UNCOMMON_CATEGORIES
 from vista_mani.envs.scenes.spec import FURNITURE_TYPES, TARGET_CATEGORIES
 from vista_mani.eval.pages.models_paf import (
+    int8_section,
     measured_with_other_filter,
     paf_label,
     paf_replay_command,
@@ -139,6 +140,8 @@ def write_models_md(path: str | Path, res: dict) -> str:
         lines.append(replay_command("imagination", dif))
     if paf:
         lines += paf_reproduce_lines(paf)
+    if _card("paf_int8.json"):
+        lines += ["python -m vista_mani.offline.paf_quantize    # paf_int8.pt, the int8 filter"]
     lines += [
         "vista-mani results imagination               # this page, the contact sheet",
         "```",
@@ -266,6 +269,7 @@ def write_models_md(path: str | Path, res: dict) -> str:
             "manifest_hash"
         )
         lines += paf_section(paf, res, sem["model_config"]["image_size"] if same else None)
+        lines += int8_section(_card("paf_int8.json"))
     if sem:
         lines += [
             "## Localizer v2 (`localizer=learned`, CoW and VISTA)",

@@ -538,3 +538,41 @@ def _v1_section(card: dict, res: dict) -> list[str]:
             "small imaginer renders it recognisably (see the scores above)."
         )
     return lines + [verdict, "", "![contact sheet](imagination_contact_sheet.png)", ""]
+
+
+# ----------------------------------------------------------------------------- int8
+def int8_section(card: dict) -> list[str]:
+    """The int8 filter's paragraph, from ``paf_int8.json`` (empty without the card)."""
+    if not card:
+        return []
+    cal, fid = card["calibration"], card["fidelity_heldout_train"]
+    sp = card["speed_one_thread"]
+    return [
+        "### int8 inference (`filter_precision=int8`, the default)",
+        "",
+        f"`{card['weights']}` ({card['weights_bytes'] / 1e6:.2f} MB) holds the filter's encoder, "
+        "decoder blocks and head as int8 convolutions (PyTorch FX static quantization, fbgemm, "
+        "per-channel weights, histogram-calibrated activations); the token projection, attention, "
+        "LayerNorm, FiLM and text encoder stay fp32. It is tied to the fp32 file by its SHA-256 "
+        f"(`{card['fp32_sha256'][:12]}...`). Calibrated on {cal['frames']} exploration-walk frames "
+        f"of {len(cal['apartments'])} train apartments outside the held-out ones "
+        f"({cal['dynamic_frames']} with a dynamic-mode caption; imaginations: "
+        f"{cal['imagination']}) by `python -m vista_mani.offline.paf_quantize`.",
+        "",
+        f"Fidelity to fp32 on {fid['frames']} frames of the held-out TRAIN apartments: mean "
+        f"|p_int8 - p_fp32| = {fid['mean_abs_prob_diff']:.4f}; IoU of the two masks at the "
+        f"threshold {fid['mask_iou_mean']:.3f} (lowest {fid['mask_iou_min']:.3f}, over the "
+        f"{fid['frames_with_a_mask']} frames where either marks a pixel); "
+        f"{fid['empty_vs_nonempty_frames']} frames where one mask is empty and the other not; "
+        f"|s_t difference| {fid['similarity_abs_diff_mean']:.4f} on average "
+        f"(max {fid['similarity_abs_diff_max']:.4f}). One per-step call on 1 torch thread (median "
+        f"of 50, measured twice): {_twice(sp, 'fp32_ms')} ms fp32, {_twice(sp, 'int8_ms')} ms "
+        "int8. "
+        "`filter_precision=fp32` runs the trained fp32 filter.",
+        "",
+    ]
+
+
+def _twice(speed: dict, key: str) -> str:
+    again = speed.get(f"{key}_again")
+    return f"{speed[key]:.1f}" + (f" / {again:.1f}" if again is not None else "")
