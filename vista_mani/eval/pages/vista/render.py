@@ -136,6 +136,12 @@ VAL_INFORMED = [
     "on the 1,575 explore decisions of VISTA's 48 held-out traces the two modes chose differently "
     "in 118 (weight 0.5) and 286 (1.5); closed loop on the 48, SR 85.4 -> 87.5, SPL 63.9 -> 66.5, "
     "and `ais=false` changes 13 of the 48 trajectories;",
+    "- issue 14, commit d9d743f (2026-12-17): no val run informed it. The filter's convolutions "
+    "run in int8 (`filter_precision=int8`, calibrated on train apartments outside the held-out "
+    "ones; fidelity to fp32 on held-out train frames in [models.md](models.md)). On the 48 "
+    "held-out train episodes: SR 87.5 -> 87.5, SPL 66.5 -> 67.2, 3 of 48 trajectories differ, "
+    "5.87 -> 8.02 decisions/s. A longer `inpaint_every` (24, 32: 8.34, 9.03 decisions/s) lost "
+    "one held-out episode each and was not taken;",
     "- issue 15 (routes): no val run informed it. The issue's own val_unseen numbers (search for "
     "the stopping landmark alone) motivated route following; its constants were chosen on the "
     "first 24 TRAIN routes, the parser on train instructions (a held-out-phrasing proxy built "
