@@ -201,6 +201,32 @@ def test_diffusion_imaginer_is_deterministic_and_inpaints(tiny_diffusion):
         make_imaginer("dalle")
 
 
+def test_the_traced_unet_gives_the_modules_numbers_exactly(tiny_diffusion):
+    im = make_imaginer("diffusion", weights=str(tiny_diffusion), steps=3, guidance=2.0)
+    captions = ["a kitchen with a red mug", "a bedroom with a bed and a blue vase"]
+    ctx, valid = diffusion.encode_captions(captions, im.embedder)
+    for seeds in ([1, 2], [7, 3]):
+        traced = diffusion.sample(im.denoiser, TINY, ctx, valid, seeds, 3, 2.0)
+        module = diffusion.sample(im.unet, TINY, ctx, valid, seeds, 3, 2.0)
+        assert torch.equal(traced, module)
+    obs = np.random.default_rng(1).integers(0, 256, (40, 40, 3), dtype=np.uint8)
+    mask = diffusion.inpaint_mask(obs.shape[:2])
+    out = im.inpaint(obs, mask, "a red mug", seed=4)
+    known = diffusion.to_unit(obs[None], 16)
+    m_small = torch.nn.functional.interpolate(
+        torch.from_numpy(mask[None, None].astype(np.float32)), size=(16, 16), mode="area"
+    )
+    keep = 1 - (m_small > 0).float()
+    c1, v1 = diffusion.encode_captions(["a red mug"], im.embedder)
+    ref = diffusion.sample(im.unet, TINY, c1, v1, [4], 3, 2.0, known, keep)
+    ref = diffusion.to_uint8(
+        torch.nn.functional.interpolate(ref, size=(40, 40), mode="bilinear", align_corners=False)
+    )[0]
+    ref[~mask] = obs[~mask]
+    assert np.array_equal(out, ref)
+    assert len(im.denoiser._traces) == 2  # one trace per batch shape, reused
+
+
 def test_cache_hits_on_rerun(tiny_diffusion, tmp_path):
     inner = make_imaginer("diffusion", weights=str(tiny_diffusion), steps=2)
     c = CachedImaginer(inner, tmp_path / "cache")

@@ -19,6 +19,7 @@ unmasked pixels stay exact. Which region VISTA masks is :func:`inpaint_mask`'s d
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 from dataclasses import asdict, dataclass
@@ -141,6 +142,51 @@ def to_uint8(x) -> np.ndarray:
     return a.cpu().numpy()
 
 
+class TracedUNet:
+    """The UNet's forward as one TorchScript trace per input shape.
+
+    Why: at 32x32 on a CPU, diffusers' per-call Python work is 20-35 % of a UNet pass; a trace runs
+    the same kernels (bit-identical outputs: the timestep and the context are trace inputs, and the
+    tests compare every output with the module's) without it. Tracing a new shape takes about a
+    second, once per imaginer."""
+
+    def __init__(self, unet):
+        self.unet = unet
+        self._traces: dict[tuple, Any] = {}
+
+    def __call__(self, x, t, context, mask):
+        import warnings
+
+        import torch
+
+        key = (tuple(x.shape), tuple(context.shape), tuple(mask.shape), t.dtype)
+        traced = self._traces.get(key)
+        if traced is None:
+            with torch.no_grad(), warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # TracerWarnings: branches on fixed shapes
+                traced = torch.jit.trace(_forward_class()(self.unet), (x, t, context, mask))
+            self._traces[key] = traced
+        return traced(x, t, context, mask)
+
+
+@functools.cache
+def _forward_class():
+    """``torch.nn.Module`` around the UNet's call, so that a trace sees plain tensors in and out
+    (defined on first use: this module imports torch lazily)."""
+    import torch
+
+    class UNetForward(torch.nn.Module):
+        def __init__(self, unet):
+            super().__init__()
+            self.unet = unet
+
+        def forward(self, x, t, context, mask):
+            out = self.unet(x, t, encoder_hidden_states=context, encoder_attention_mask=mask)
+            return out.sample
+
+    return UNetForward
+
+
 def sample(
     unet,
     cfg: DiffusionConfig,
@@ -153,7 +199,8 @@ def sample(
     known_mask=None,
 ):
     """DDIM with classifier-free guidance; with ``known`` (B,3,S,S) and ``known_mask`` (B,1,S,S,
-    1 = keep), the kept pixels are re-imposed at every step (inpainting). Returns (B,3,S,S) in [-1,1]."""
+    1 = keep), the kept pixels are re-imposed at every step (inpainting). Returns (B,3,S,S) in [-1,1].
+    ``unet``: the diffusers module or its :class:`TracedUNet` (the same numbers, faster)."""
     import torch
 
     sched = sample_scheduler(cfg)
@@ -174,9 +221,12 @@ def sample(
                 a = alphas[t]
                 kt = a.sqrt() * known + (1 - a).sqrt() * noise_known
                 x = known_mask * kt + (1 - known_mask) * x
-            eps = unet(
-                torch.cat([x, x]), t, encoder_hidden_states=c_all, encoder_attention_mask=m_all
-            ).sample
+            if isinstance(unet, TracedUNet):
+                eps = unet(torch.cat([x, x]), t, c_all, m_all)
+            else:
+                eps = unet(
+                    torch.cat([x, x]), t, encoder_hidden_states=c_all, encoder_attention_mask=m_all
+                ).sample
             e_u, e_c = eps.chunk(
                 2
             )  # the model output (x0, epsilon or v): guidance is linear in all
@@ -256,6 +306,7 @@ class DiffusionImaginer(Imaginer):
             torch.set_num_threads(int(threads))
         self.weights = str(weights or DEFAULT_WEIGHTS)
         self.unet, self.cfg, self.meta = load_weights(self.weights)
+        self.denoiser = TracedUNet(self.unet)
         self.size = self.cfg.image_size
         self.steps, self.guidance = int(steps), float(guidance)
         if self.steps < 1:
@@ -275,7 +326,7 @@ class DiffusionImaginer(Imaginer):
 
     def imagine_many(self, captions: list[str], seeds: list[int]) -> list[np.ndarray]:
         ctx, valid = encode_captions(captions, self.embedder)
-        x = sample(self.unet, self.cfg, ctx, valid, seeds, self.steps, self.guidance)
+        x = sample(self.denoiser, self.cfg, ctx, valid, seeds, self.steps, self.guidance)
         return list(to_uint8(x))
 
     def imagine(self, caption: str, seed: int = 0) -> np.ndarray:
@@ -296,7 +347,15 @@ class DiffusionImaginer(Imaginer):
         m_small = (F.interpolate(m_full, size=(S, S), mode="area") > 0.0).float()
         ctx, valid = encode_captions(captions, self.embedder)
         x = sample(
-            self.unet, self.cfg, ctx, valid, seeds, self.steps, self.guidance, known, 1 - m_small
+            self.denoiser,
+            self.cfg,
+            ctx,
+            valid,
+            seeds,
+            self.steps,
+            self.guidance,
+            known,
+            1 - m_small,
         )
         res = to_uint8(F.interpolate(x, size=(H, W), mode="bilinear", align_corners=False))
         keep = ~np.asarray(masks, bool)
