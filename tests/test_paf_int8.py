@@ -41,10 +41,10 @@ def _out(model, x):
 def test_int8_runs_quantized_convolutions_close_to_fp32_and_reloads_exactly(tmp_path):
     fp32, path = _tiny(tmp_path)
     q = paf_int8.quantize(fp32, _calibrate)
-    convs = [type(m).__name__ for m in q.encoder.modules()]
-    assert "ConvReLU2d" in convs or "Conv2d" in convs
-    assert any("quantized" in type(m).__module__ for m in q.encoder.modules())
-    assert all(isinstance(m, torch.nn.Conv2d) for m in [fp32.encoder.conv1])  # fp32 untouched
+    # conv1 + bn1 + relu became one int8 module; the fp32 filter it was copied from is untouched
+    assert type(q.encoder.conv1).__name__ == "ConvReLU2d"
+    assert "quantized" in type(q.encoder.conv1).__module__
+    assert type(fp32.encoder.conv1) is torch.nn.Conv2d
     x = torch.rand(1, 3, 32, 32, generator=torch.Generator().manual_seed(2))
     a, b = _out(fp32, x), _out(q, x)
     assert not torch.equal(a, b)  # it is a different computation ...

@@ -67,9 +67,10 @@ def _frames(scenes: list[str], per_scene: int, seed: int, desc: str) -> list[dic
     return out
 
 
-def _imagined(frames: list[dict], seed: int) -> None:
+def _imagined(frames: list[dict], seed: int, side: int) -> None:
     """Add each frame's goal text, the final goal's I_SD (s_t), the current caption's I_SD (the
-    filter's imagined input) and I_inpaint, made as the agent makes them."""
+    filter's imagined input) and I_inpaint of the view at the filter's input ``side``, made as
+    the agent makes them."""
     from vista_mani.agents.vista.captions.template import TemplateCaptioner
     from vista_mani.agents.vista.components import build_imaginer
     from vista_mani.agents.vista.imagination.base import caption_seed
@@ -87,7 +88,6 @@ def _imagined(frames: list[dict], seed: int) -> None:
         for c in {static, caption}:
             if c not in images:
                 images[c] = imaginer.imagine(c, caption_seed(c) ^ seed)
-        side = 112
         small = (to_input(f["rgb"][None], side)[0].permute(1, 2, 0).numpy() * 255).round()
         small = small.astype(np.uint8)
         f["goal"], f["static_caption"], f["caption"] = goal, static, caption
@@ -190,8 +190,8 @@ def main(argv: list[str] | None = None) -> int:
     calib_scenes = [s for s in train if s not in held][: args.calib_scenes]
     calib = _frames(calib_scenes, args.frames, args.seed, "calibration frames")
     check = _frames(held, args.heldout_frames, args.seed + 1, "held-out frames")
-    _imagined(calib + check, 0)
     fp32, threshold = load_weights(DEFAULT_WEIGHTS)
+    _imagined(calib + check, 0, fp32.cfg.image_size)
 
     def calibrate(model) -> None:
         for f in calib:

@@ -116,8 +116,9 @@ class VistaPolicy(CowPolicy):
     default 8; the models page measures 20); ``tau_u``, ``tau_s`` (AIS thresholds, calibrated on
     train episodes), ``inpaint_every``, ``paf_weights``, ``filter_precision`` (``int8`` or
     ``fp32``; default int8 for the shipped filter, fp32 with ``paf_weights``), ``reject_support``
-    (the ``rules`` reasoner's stage-2 rejection level: filter support below it rejects), ``threshold`` (the
-    localizer's evidence threshold, default: its calibrated one), ``commonsense`` (ESC-style
+    (the ``rules`` reasoner's stage-2 rejection level: filter support below it rejects),
+    ``threshold`` (the localizer's evidence threshold, default: its calibrated one),
+    ``commonsense`` (ESC-style
     evidence as a reasoner cue and the immediate goal's landmarks), ``seed``; R2R: ``route`` and
     ``parser`` as in ``cow`` (:mod:`vista_mani.agents.nav.route_follow`).
     """

@@ -141,7 +141,8 @@ VAL_INFORMED = [
     "ones; fidelity to fp32 on held-out train frames in [models.md](models.md)). On the 48 "
     "held-out train episodes: SR 87.5 -> 87.5, SPL 66.5 -> 67.2, 3 of 48 trajectories differ, "
     "5.87 -> 8.02 decisions/s. A longer `inpaint_every` (24, 32: 8.34, 9.03 decisions/s) lost "
-    "one held-out episode each and was not taken;",
+    "one held-out episode each and was not taken. Measured on val only afterwards: it changed 14 "
+    "of 180 trajectories and no success (the UNet trace of 2c3a056 changed none);",
     "- issue 15 (routes): no val run informed it. The issue's own val_unseen numbers (search for "
     "the stopping landmark alone) motivated route following; its constants were chosen on the "
     "first 24 TRAIN routes, the parser on train instructions (a held-out-phrasing proxy built "
