@@ -240,3 +240,29 @@ def test_runs_through_the_runner_on_mini(tmp_path):
     assert res.errors == 0 and all(r["termination"] != "error" for r in res.records)
     assert all(r["privileged"] for r in res.records)
     assert sum(r["success"] for r in res.records) >= 6
+
+
+def test_a_stall_on_one_spot_turns_approaching_off_for_a_while(box_world):
+    """Two full turns on one spot (outside the look-around) start ``stall_explore_steps`` steps in
+    which ``_decide`` approaches nothing; moving, or the look-around itself, never counts."""
+    from vista_mani.agents.nav.mapping import Pose2D
+
+    p = CowPolicy()
+    n, k = p.config.stall_steps, p.config.stall_explore_steps
+    p.reset(box_world.task())
+    here, there = Pose2D(0.0, 0.0, 0.0), Pose2D(0.25, 0.0, 0.0)
+    p.mode = "spin"
+    assert not any(p._stalled(here) for p.t in range(40))  # the look-around: no stall
+    p.mode = "explore"
+    off = []
+    for t in range(40, 100):
+        p.t = t
+        off.append(p._stalled(here))
+    assert off.index(True) == n - 1 and sum(off[n - 1 : n - 1 + k]) == k and not off[n - 1 + k]
+    p.reset(box_world.task())
+    p.mode = "explore"
+    walk = []
+    for t in range(100):
+        p.t = t
+        walk.append(p._stalled(here if t % 10 else there))  # moves every 10 steps
+    assert not any(walk)

@@ -14,6 +14,7 @@ from vista_mani.agents.nav.frontier import (
     cluster_frontiers,
     detect_frontiers,
     find_frontiers,
+    find_revisits,
 )
 from vista_mani.agents.nav.mapping import MapConfig, OccupancyMap, Pose2D, apply_action
 from vista_mani.agents.nav.planning import PlanGrid, PlannerConfig, choose_action, disc_mask
@@ -207,3 +208,63 @@ def test_explorer_gives_up_on_an_unreachable_frontier_and_reports_none():
     # the agent never moves (every action is ignored): it must cycle through and give up
     results = [ex.step(m, pose, ctx(pose)) for _ in range(12)]
     assert results[-1].action is None and len(ex.excluded) >= 2
+
+
+def closed_room() -> OccupancyMap:
+    """The 4 x 4 m room of :func:`room_with_wall`, fully seen (no frontier), with the agent's trail
+    along its southern edge (y = -1.5)."""
+    m = room_with_wall((-0.05, 1.9, 0.05, 2.0))
+    for x in np.arange(-1.5, 1.51, 0.25):
+        m.mark_visited((float(x), -1.5))
+    return m
+
+
+def test_a_fully_seen_map_gets_revisit_places_away_from_the_trail():
+    m = closed_room()
+    grid = PlanGrid(m, PlannerConfig())
+    pose = Pose2D(-1.5, -1.5, 0.0)
+    fld = grid.field_from_xy((pose.x, pose.y))
+    assert find_frontiers(grid, fld, pose) == []
+    assert find_frontiers(grid, fld, pose, relaxed=True) == []
+    places = find_revisits(grid, fld, pose)
+    assert places and all(p.kind == "revisit" for p in places)
+    gaps = [p.goal_xy[1] + 1.5 for p in places]  # the trail is the line y = -1.5
+    assert min(gaps) >= PlannerConfig().revisit_gap - 0.05
+    xy = np.array([p.goal_xy for p in places])
+    d = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1))
+    assert np.all(d[~np.eye(len(places), dtype=bool)] >= PlannerConfig().revisit_spacing - 1e-6)
+    assert [p.distance for p in places] == sorted(p.distance for p in places)
+    # an excluded (reached) place is not offered again
+    again = find_revisits(grid, fld, pose, [places[0].goal_xy])
+    assert again and min(math.dist(p.goal_xy, places[0].goal_xy) for p in again) > 0.4
+    step = FrontierExplorer().step(m, pose, ctx(pose))
+    assert step.action is not None and step.frontier.kind == "revisit"
+
+
+def test_without_a_trail_there_is_nothing_to_revisit():
+    m = room_with_wall((-0.05, 1.9, 0.05, 2.0))
+    grid = PlanGrid(m, PlannerConfig())
+    pose = Pose2D(0.0, 0.0, 0.0)
+    assert find_revisits(grid, grid.field_from_xy((pose.x, pose.y)), pose) == []
+    assert FrontierExplorer().step(m, pose, ctx(pose)).action is None
+
+
+def test_a_start_in_a_narrow_gap_plans_with_the_tight_inflation():
+    """A passage out of a dead end (between solid furniture) whose clearance on the 5 cm map is
+    0.15 m: the inflated band (0.18 m) closes it, the tight inflation (0.12 m) does not; without
+    the fallback (tight = normal inflation) the explorer has nothing to do and the agent turns."""
+    walls = [(-2.0, 0.15, 2.0, 1.5), (-2.0, -1.5, 2.0, -0.15), (-3.5, -1.5, -2.0, 1.5)]
+    m = hand_map(free_rects=[(-2.0, -0.15, 3.0, 0.15)], wall_rects=walls)
+    grid = PlanGrid(m, PlannerConfig())
+    across = grid.cells_of(np.array([[-1.0, y] for y in np.arange(-0.15, 0.151, 0.05)]))
+    assert not grid.clear[across[:, 0], across[:, 1]].any()
+    pose = Pose2D(-1.0, 0.0, 0.0)
+    m.mark_visited((pose.x, pose.y))
+    tight = PlannerConfig().tight_inflation
+    step = FrontierExplorer().step(m, pose, ctx(pose))
+    assert step.action is not None and step.frontier.kind == "frontier"
+    assert (
+        FrontierExplorer(PlannerConfig(tight_inflation=0.18)).step(m, pose, ctx(pose)).action
+        is None
+    )
+    assert tight < PlannerConfig().inflation

@@ -110,6 +110,10 @@ class CowConfig:
     exploit_patience: int = 80
     reject_steps: int = 60
     max_suspensions: int = 2
+    stall_steps: int = 24
+    """This many steps on one spot outside the look-around: caught between two decisions (a detection
+    that vanishes as it turns to it); explore ``stall_explore_steps`` steps, approaching nothing."""
+    stall_explore_steps: int = 16
     camera_height: float = 0.88
     agent_radius: float = 0.18
     step_size: float = 0.25
@@ -293,6 +297,9 @@ class CowPolicy(BasePolicy):
         self._viewpoints: list[tuple[float, float]] = []
         self._exploit_steps = 0
         self._idle_turns = 0
+        self._still_xy: tuple[float, float] | None = None
+        self._still = 0  # steps on the spot at _still_xy (outside the look-around)
+        self._explore_until = 0  # no approach before this step (a stall was broken)
         self.last_target_pixels = 0
         self.last_target_distance = math.inf
 
@@ -360,7 +367,7 @@ class CowPolicy(BasePolicy):
         if rf is not None and rf.should_stop(self.goal_map, pose, self._active):
             return STOP
 
-        target = self._choose_target(pose)
+        target = self._choose_target(pose) if not self._stalled(pose) else None
         if target is not None:
             self.mode = "exploit"
             a = self._exploit(target, pose, horizon)
@@ -384,6 +391,20 @@ class CowPolicy(BasePolicy):
             return ROTATE_LEFT
         self.mode = "explore"
         return self._explore(obs, pose, horizon)
+
+    def _stalled(self, pose: Pose2D) -> bool:
+        """Whether approaching is off for now: ``stall_steps`` on one spot start
+        ``stall_explore_steps`` of exploration (:class:`CowConfig`)."""
+        cfg = self.config
+        here = (pose.x, pose.y)
+        if self.mode == "spin" or self._still_xy is None or math.dist(here, self._still_xy) > 1e-6:
+            self._still_xy, self._still = here, 0
+        else:
+            self._still += 1
+        if self._still >= cfg.stall_steps:
+            self._explore_until = self.t + cfg.stall_explore_steps
+            self._still = 0
+        return self.t < self._explore_until
 
     # --------------------------------------------------------------- perception
     def _localize(self, obs: dict, pose: Pose2D) -> FrameEvidence:

@@ -10,14 +10,17 @@
   them (highest score first, ties keep the default order); the commonsense (ESC-style) scorer plugs
   in here.
 - :class:`FrontierExplorer` keeps the chosen frontier across steps and drives to it with
-  :func:`vista_mani.agents.nav.planning.choose_action`.
+  :func:`vista_mani.agents.nav.planning.choose_action`. Once no frontier is left (small ones and
+  pockets included), it revisits places far from the agent's trail (:func:`find_revisits`, scored
+  like frontiers), and when even those are out of reach it plans once more with the tight
+  inflation: turning on the spot for the rest of the episode finds nothing new.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -101,6 +104,8 @@ class Frontier:
     """All cells, global (row, col), (N, 2)."""
     cells_xy: np.ndarray = field(repr=False, compare=False)
     """Their centres in map metres, (N, 2)."""
+    kind: str = "frontier"
+    """``frontier`` (known free next to unknown) or ``revisit`` (:func:`find_revisits`)."""
 
 
 @dataclass(frozen=True)
@@ -191,6 +196,60 @@ def find_frontiers(
     return out
 
 
+def find_revisits(
+    grid: PlanGrid,
+    agent_field: np.ndarray,
+    pose: Pose2D,
+    excluded_xy: Sequence[tuple[float, float]] = (),
+    exclusion_radius: float = 0.4,
+) -> list[Frontier]:
+    """Places to revisit once the map has no frontier left, as ``kind="revisit"`` frontiers in the
+    default order (:func:`frontier_sort_key`).
+
+    A place is a reachable clear cell at least ``revisit_gap`` from every visited cell; the farthest
+    such cell is picked first (ties: row-major), cells within ``revisit_spacing`` of it are dropped,
+    and so on. Each place's ``cells`` are the candidate cells within ``frontier_reach`` of it, so a
+    scorer sees an area, not a point. Places near an ``excluded_xy`` point are skipped.
+    """
+    cfg = grid.config
+    cs = grid.cell_size
+    visited = grid.occ.visited[grid.r0 : grid.r1, grid.c0 : grid.c1]
+    if not np.any(visited):
+        return []
+    gap = ndimage.distance_transform_edt(~visited) * cs
+    ok = np.isfinite(agent_field) & grid.clear & (gap >= cfg.revisit_gap)
+    if excluded_xy:
+        ok &= ~disc_mask(grid, np.asarray(excluded_xy, dtype=np.float64), exclusion_radius)
+    score = np.where(ok, gap, -1.0)
+    out = []
+    while len(out) < 8:
+        i = int(np.argmax(score))
+        if score.flat[i] < 0:
+            break
+        lrc = np.array(np.unravel_index(i, score.shape))
+        g = lrc + np.array([grid.r0, grid.c0])
+        gxy = grid.occ.to_xy(g)
+        near = disc_mask(grid, gxy, cfg.frontier_reach) & ok
+        cells = np.argwhere(near) + np.array([grid.r0, grid.c0])
+        score[disc_mask(grid, gxy, cfg.revisit_spacing)] = -1.0
+        bearing = math.degrees(math.atan2(gxy[1] - pose.y, gxy[0] - pose.x)) - pose.yaw
+        out.append(
+            Frontier(
+                centroid_xy=(float(gxy[0]), float(gxy[1])),
+                size=len(cells),
+                goal_xy=(float(gxy[0]), float(gxy[1])),
+                goal_cell=(int(g[0]), int(g[1])),
+                distance=float(agent_field[lrc[0], lrc[1]]),
+                bearing_deg=float((bearing + 180.0) % 360.0 - 180.0),
+                cells=cells,
+                cells_xy=grid.occ.to_xy(cells),
+                kind="revisit",
+            )
+        )
+    out.sort(key=lambda f: frontier_sort_key(f, grid.occ.n, cs))
+    return out
+
+
 def apply_scorer(
     frontiers: list[Frontier], scorer: FrontierScorer | None, context: FrontierContext
 ) -> list[Frontier]:
@@ -248,17 +307,29 @@ class FrontierExplorer:
             self.exclude(self.current)
         self.current = None
 
+    def _targets(self, occ: OccupancyMap, pose: Pose2D) -> tuple[PlanGrid | None, list[Frontier]]:
+        """The grid and the places to go, in the order of the last resorts: frontiers, small
+        frontiers and pockets, revisits; then the same with the tight inflation."""
+        cfg = self.config
+        ex, r = self.excluded, cfg.frontier_reach
+        tight = replace(cfg, inflation=min(cfg.inflation, cfg.tight_inflation))
+        for c in (cfg, tight) if tight.inflation < cfg.inflation else (cfg,):
+            grid = PlanGrid(occ, c)
+            agent_field = grid.field_from_xy((pose.x, pose.y))
+            frontiers = find_frontiers(grid, agent_field, pose, ex, r)
+            if not frontiers:
+                frontiers = find_frontiers(grid, agent_field, pose, ex, r, relaxed=True)
+            if not frontiers:
+                frontiers = find_revisits(grid, agent_field, pose, ex, r)
+            if frontiers:
+                return grid, frontiers
+        return None, []
+
     def step(self, occ: OccupancyMap, pose: Pose2D, context: FrontierContext) -> ExploreStep:
         cfg = self.config
-        grid = PlanGrid(occ, cfg)
-        agent_field = grid.field_from_xy((pose.x, pose.y))
         for _attempt in range(4):
-            frontiers = find_frontiers(grid, agent_field, pose, self.excluded, cfg.frontier_reach)
-            if not frontiers:
-                frontiers = find_frontiers(
-                    grid, agent_field, pose, self.excluded, cfg.frontier_reach, relaxed=True
-                )
-            if not frontiers:
+            grid, frontiers = self._targets(occ, pose)
+            if grid is None:
                 return ExploreStep(None, None, 0)
             ranked = apply_scorer(frontiers, self.scorer, context)
             chosen = ranked[0]

@@ -54,6 +54,15 @@ class PlannerConfig:
     """Keep the current frontier unless another is this much (m) nearer."""
     goal_patience: int = 40
     """Steps spent on one frontier before it is given up."""
+    revisit_gap: float = 1.0
+    """Once no frontier is left, the explorer revisits reachable places at least this far (m) from
+    every cell the agent has stood on (new close views: a small target is often missed from afar)."""
+    revisit_spacing: float = 1.5
+    """Revisit places are at least this far (m) apart."""
+    tight_inflation: float = 0.12
+    """The inflation of the last resort when nothing is reachable with ``inflation``: a start
+    between furniture whose clearance (~0.2 m) a 5 cm map only just resolves (the inflated band
+    closes the passage) would otherwise leave the agent turning on the spot."""
     step_size: float = 0.25
     rotate_deg: float = 30.0
     astar_expansions: int = 3000
