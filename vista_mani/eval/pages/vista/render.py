@@ -143,6 +143,17 @@ VAL_INFORMED = [
     "5.87 -> 8.02 decisions/s. A longer `inpaint_every` (24, 32: 8.34, 9.03 decisions/s) lost "
     "one held-out episode each and was not taken. Measured on val only afterwards: it changed 14 "
     "of 180 trajectories and no success (the UNet trace of 2c3a056 changed none);",
+    "- issue 14, commit 9b74c7a (2026-12-17): no val run informed it. Five of VISTA's six "
+    "failures on the 48 held-out train episodes ended with the agent turning on one spot for "
+    "93-250 steps: no frontier was left (an apartment seen end to end whose target was missed "
+    "from afar; a start between furniture whose passage the inflated map closes), or a detection "
+    "vanished each time the agent turned to it and came back as it turned away. The explorer now "
+    "revisits places at least 1 m from the agent's trail (offered to the reasoner like "
+    "frontiers), then plans with a 0.12 m inflation, and 24 steps on one spot turn approaching "
+    "off for 16 steps. On the 48 held-out train episodes: VISTA SR 87.5 -> 95.8, SPL 67.2 -> "
+    "69.3 (4 won, none lost). **The code is CoW's too** (`vista_mani/agents/nav`): there CoW "
+    "went 87.5 -> 91.7 (2 won, none lost), so the CoW row on this page was re-run at the same "
+    "commit (on val, 76.1 -> 77.8 against issue 8's run at 63962b0);",
     "- issue 15 (routes): no val run informed it. The issue's own val_unseen numbers (search for "
     "the stopping landmark alone) motivated route following; its constants were chosen on the "
     "first 24 TRAIN routes, the parser on train instructions (a held-out-phrasing proxy built "
