@@ -129,6 +129,13 @@ def test_scorer_reorders_and_must_score_every_frontier():
         apply_scorer(fr, lambda f, c: [1.0], ctx(pose))
     explorer = FrontierExplorer(scorer=prefer_west)
     assert explorer.step(m, pose, ctx(pose)).frontier.goal_xy[0] < 0
+    # scored=False (a broken stall): the default order, the nearer east door
+    assert (
+        FrontierExplorer(scorer=prefer_west)
+        .step(m, pose, ctx(pose), scored=False)
+        .frontier.goal_xy[0]
+        > 0
+    )
 
 
 def test_small_enclosed_unknown_pockets_are_not_frontiers():

@@ -112,7 +112,8 @@ class CowConfig:
     max_suspensions: int = 2
     stall_steps: int = 24
     """This many steps on one spot outside the look-around: caught between two decisions (a detection
-    that vanishes as it turns to it); explore ``stall_explore_steps`` steps, approaching nothing."""
+    that vanishes as it turns to it, a frontier scorer whose choice flips with the view); explore
+    ``stall_explore_steps`` steps approaching nothing, nearest frontier first (no scorer)."""
     stall_explore_steps: int = 16
     camera_height: float = 0.88
     agent_radius: float = 0.18
@@ -393,8 +394,7 @@ class CowPolicy(BasePolicy):
         return self._explore(obs, pose, horizon)
 
     def _stalled(self, pose: Pose2D) -> bool:
-        """Whether approaching is off for now: ``stall_steps`` on one spot start
-        ``stall_explore_steps`` of exploration (:class:`CowConfig`)."""
+        """Whether a broken stall (``CowConfig.stall_steps``) still turns approaching off."""
         cfg = self.config
         here = (pose.x, pose.y)
         if self.mode == "spin" or self._still_xy is None or math.dist(here, self._still_xy) > 1e-6:
@@ -476,7 +476,7 @@ class CowPolicy(BasePolicy):
             occupancy=self.map,
             observation=obs,
         )
-        step = self.explorer.step(self.map, pose, ctx)
+        step = self.explorer.step(self.map, pose, ctx, scored=self.t >= self._explore_until)
         if step.action is None:
             # nothing left to explore (or reachable): look around, then retry excluded frontiers
             self._idle_turns += 1

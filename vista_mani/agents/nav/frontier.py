@@ -325,20 +325,25 @@ class FrontierExplorer:
                 return grid, frontiers
         return None, []
 
-    def step(self, occ: OccupancyMap, pose: Pose2D, context: FrontierContext) -> ExploreStep:
+    def step(
+        self, occ: OccupancyMap, pose: Pose2D, context: FrontierContext, scored: bool = True
+    ) -> ExploreStep:
+        """The next action; ``scored=False`` leaves the scorer out (default order, hysteresis):
+        the way out of a scorer whose choice flips back and forth with the view."""
         cfg = self.config
+        scorer = self.scorer if scored else None
         for _attempt in range(4):
             grid, frontiers = self._targets(occ, pose)
             if grid is None:
                 return ExploreStep(None, None, 0)
-            ranked = apply_scorer(frontiers, self.scorer, context)
+            ranked = apply_scorer(frontiers, scorer, context)
             chosen = ranked[0]
             keep = None
             if self.current is not None:
                 keep = _frontier_near(frontiers, self.current, cfg.frontier_reach)
                 if (
                     keep is not None
-                    and self.scorer is None
+                    and scorer is None
                     and keep.distance <= chosen.distance + cfg.hysteresis
                 ):
                     chosen = keep
