@@ -154,6 +154,13 @@ VAL_INFORMED = [
     "69.3 (4 won, none lost). **The code is CoW's too** (`vista_mani/agents/nav`): there CoW "
     "went 87.5 -> 91.7 (2 won, none lost), so the CoW row on this page was re-run at the same "
     "commit (on val, 76.1 -> 77.8 against issue 8's run at 63962b0);",
+    "- issue 14, commit 10ee49d (2026-12-17), **after the val rows on this page** (they are at "
+    "9b74c7a): no val run informed it. On 24 more held-out train episodes "
+    "(`heldout --per-apartment 12`) VISTA stood still for 250 steps in train_010_Bowl_00: its "
+    "AIS mode flipped every step and each mode's frontier choice lay the other way. A broken "
+    "stall now also explores without the frontier scorer (nearest frontier, with hysteresis; "
+    "CoW has no scorer, so CoW is unchanged). On the 72 held-out train episodes: SR 90.3 -> "
+    "91.7, 2 of 72 trajectories changed, 1 won, none lost. Not re-run on val;",
     "- issue 15 (routes): no val run informed it. The issue's own val_unseen numbers (search for "
     "the stopping landmark alone) motivated route following; its constants were chosen on the "
     "first 24 TRAIN routes, the parser on train instructions (a held-out-phrasing proxy built "
