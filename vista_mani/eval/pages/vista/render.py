@@ -160,7 +160,10 @@ VAL_INFORMED = [
     "AIS mode flipped every step and each mode's frontier choice lay the other way. A broken "
     "stall now also explores without the frontier scorer (nearest frontier, with hysteresis; "
     "CoW has no scorer, so CoW is unchanged). On the 72 held-out train episodes: SR 90.3 -> "
-    "91.7, 2 of 72 trajectories changed, 1 won, none lost. Not re-run on val;",
+    "91.7, 2 of 72 trajectories changed, 1 won, none lost. VISTA alone was re-run on val "
+    "afterwards (`runs/results_10ee49d`): SR 77.8 -> 78.9, 6 of 180 trajectories changed (3 won, "
+    "1 lost), 8.25 decisions/s; the rows here stay at 9b74c7a so the ablations pair with VISTA "
+    "at one commit;",
     "- issue 15 (routes): no val run informed it. The issue's own val_unseen numbers (search for "
     "the stopping landmark alone) motivated route following; its constants were chosen on the "
     "first 24 TRAIN routes, the parser on train instructions (a held-out-phrasing proxy built "
