@@ -138,6 +138,12 @@ def frontier_sort_key(fr: Frontier, n_cols: int, cell_size: float) -> tuple[int,
     )
 
 
+def _bearing(pose: Pose2D, xy: np.ndarray) -> float:
+    """Direction of ``xy`` off the agent's heading (deg, CCW positive, in [-180, 180))."""
+    bearing = math.degrees(math.atan2(xy[1] - pose.y, xy[0] - pose.x)) - pose.yaw
+    return float((bearing + 180.0) % 360.0 - 180.0)
+
+
 def find_frontiers(
     grid: PlanGrid,
     agent_field: np.ndarray,
@@ -177,8 +183,6 @@ def find_frontiers(
         gcells = cells + np.array([grid.r0, grid.c0])
         cells_xy = grid.occ.to_xy(gcells)
         cxy = cells_xy.mean(axis=0)
-        bearing = math.degrees(math.atan2(gxy[1] - pose.y, gxy[0] - pose.x)) - pose.yaw
-        bearing = (bearing + 180.0) % 360.0 - 180.0
         out.append(
             Frontier(
                 centroid_xy=(float(cxy[0]), float(cxy[1])),
@@ -186,7 +190,7 @@ def find_frontiers(
                 goal_xy=(float(gxy[0]), float(gxy[1])),
                 goal_cell=(int(g[0]), int(g[1])),
                 distance=float(d[i]),
-                bearing_deg=float(bearing),
+                bearing_deg=_bearing(pose, gxy),
                 cells=gcells,
                 cells_xy=cells_xy,
             )
@@ -208,7 +212,7 @@ def find_revisits(
 
     A place is a reachable clear cell at least ``revisit_gap`` from every visited cell; the farthest
     such cell is picked first (ties: row-major), cells within ``revisit_spacing`` of it are dropped,
-    and so on. Each place's ``cells`` are the candidate cells within ``frontier_reach`` of it, so a
+    and so on, up to 8 places. Each place's ``cells`` are the candidate cells within ``frontier_reach`` of it, so a
     scorer sees an area, not a point. Places near an ``excluded_xy`` point are skipped.
     """
     cfg = grid.config
@@ -232,7 +236,6 @@ def find_revisits(
         near = disc_mask(grid, gxy, cfg.frontier_reach) & ok
         cells = np.argwhere(near) + np.array([grid.r0, grid.c0])
         score[disc_mask(grid, gxy, cfg.revisit_spacing)] = -1.0
-        bearing = math.degrees(math.atan2(gxy[1] - pose.y, gxy[0] - pose.x)) - pose.yaw
         out.append(
             Frontier(
                 centroid_xy=(float(gxy[0]), float(gxy[1])),
@@ -240,7 +243,7 @@ def find_revisits(
                 goal_xy=(float(gxy[0]), float(gxy[1])),
                 goal_cell=(int(g[0]), int(g[1])),
                 distance=float(agent_field[lrc[0], lrc[1]]),
-                bearing_deg=float((bearing + 180.0) % 360.0 - 180.0),
+                bearing_deg=_bearing(pose, gxy),
                 cells=cells,
                 cells_xy=grid.occ.to_xy(cells),
                 kind="revisit",
@@ -307,15 +310,21 @@ class FrontierExplorer:
             self.exclude(self.current)
         self.current = None
 
-    def _targets(self, occ: OccupancyMap, pose: Pose2D) -> tuple[PlanGrid | None, list[Frontier]]:
+    def _targets(
+        self, occ: OccupancyMap, pose: Pose2D, fields: list[tuple[PlanGrid, np.ndarray]]
+    ) -> tuple[PlanGrid | None, list[Frontier]]:
         """The grid and the places to go, in the order of the last resorts: frontiers, small
-        frontiers and pockets, revisits; then the same with the tight inflation."""
+        frontiers and pockets, revisits; then the same with the tight inflation. ``fields`` caches
+        each inflation's grid and travel field from the agent for one step (the map and the pose
+        do not change between its attempts; only the exclusions do)."""
         cfg = self.config
         ex, r = self.excluded, cfg.frontier_reach
         tight = replace(cfg, inflation=min(cfg.inflation, cfg.tight_inflation))
-        for c in (cfg, tight) if tight.inflation < cfg.inflation else (cfg,):
-            grid = PlanGrid(occ, c)
-            agent_field = grid.field_from_xy((pose.x, pose.y))
+        for k, c in enumerate((cfg, tight) if tight.inflation < cfg.inflation else (cfg,)):
+            if k == len(fields):
+                grid = PlanGrid(occ, c)
+                fields.append((grid, grid.field_from_xy((pose.x, pose.y))))
+            grid, agent_field = fields[k]
             frontiers = find_frontiers(grid, agent_field, pose, ex, r)
             if not frontiers:
                 frontiers = find_frontiers(grid, agent_field, pose, ex, r, relaxed=True)
@@ -332,8 +341,9 @@ class FrontierExplorer:
         the way out of a scorer whose choice flips back and forth with the view."""
         cfg = self.config
         scorer = self.scorer if scored else None
+        fields: list[tuple[PlanGrid, np.ndarray]] = []
         for _attempt in range(4):
-            grid, frontiers = self._targets(occ, pose)
+            grid, frontiers = self._targets(occ, pose, fields)
             if grid is None:
                 return ExploreStep(None, None, 0)
             ranked = apply_scorer(frontiers, scorer, context)
