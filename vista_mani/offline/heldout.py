@@ -5,7 +5,9 @@ learned models did not train on. The localizer and filter trainers hold out ever
 apartment (sorted ids: train_000, train_010, ..., train_050); this picks ObjectNav episodes there
 so that every category appears equally often: apartment i of the held-out ones contributes its
 first episode of each of ``per_apartment`` categories, starting at category ``i * per_apartment``
-(mod 12) in sorted order.
+(mod 12) in sorted order. ``episode`` = k takes the k-th episode of each (apartment, category)
+instead of the first (each pair has 10): a *fresh* held-out set when the first one has been used
+to make choices, or a larger one (``--episode 0 1 2``).
 
 ``python -m vista_mani.offline.heldout`` prints the ids (space-separated, for
 ``vista-mani eval --split train --episode-ids ...``); with ``--pasture SPLIT`` the first
@@ -28,7 +30,9 @@ def held_out(names: set[str], every: int = HOLDOUT_EVERY) -> list[str]:
     return [s for i, s in enumerate(sorted(names)) if i % every == 0]
 
 
-def heldout_objectnav_ids(per_apartment: int = 8, every: int = HOLDOUT_EVERY) -> list[str]:
+def heldout_objectnav_ids(
+    per_apartment: int = 8, every: int = HOLDOUT_EVERY, episode: int = 0
+) -> list[str]:
     """The held-out train ObjectNav episode ids (see the module docstring), in a fixed order."""
     eps = load_split("train").episodes
     cats = sorted({e["object_type"] for e in eps})
@@ -38,15 +42,20 @@ def heldout_objectnav_ids(per_apartment: int = 8, every: int = HOLDOUT_EVERY) ->
             "category and apartment; more would repeat episodes)"
         )
     held = held_out({e["scene"] for e in eps}, every)
-    first: dict[tuple[str, str], str] = {}
+    by_pair: dict[tuple[str, str], list[str]] = {}
     for e in eps:
-        first.setdefault((e["scene"], e["object_type"]), e["id"])
+        by_pair.setdefault((e["scene"], e["object_type"]), []).append(e["id"])
+    most = min(len(v) for v in by_pair.values())
+    if not 0 <= episode < most:
+        raise ValueError(
+            f"episode={episode}: must be in [0, {most}) (the episodes per apartment and category)"
+        )
     out = []
     for i, scene in enumerate(held):
         for j in range(per_apartment):
             key = (scene, cats[(i * per_apartment + j) % len(cats)])
-            if key in first:
-                out.append(first[key])
+            if key in by_pair:
+                out.append(by_pair[key][episode])
     return out
 
 
@@ -68,12 +77,20 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--per-apartment", type=int, default=None, help="8 (ObjectNav) / 4 (Pasture)")
     p.add_argument("--pasture", metavar="SPLIT", help="a Pasture split, e.g. appearance")
+    p.add_argument(
+        "--episode",
+        type=int,
+        nargs="+",
+        default=[0],
+        help="ObjectNav: which episode(s) of each (apartment, category) pair (default 0, the first)",
+    )
     args = p.parse_args(argv)
     try:
         if args.pasture:
             ids = heldout_pasture_ids(args.pasture, args.per_apartment or 4)
         else:
-            ids = heldout_objectnav_ids(args.per_apartment or 8)
+            per = args.per_apartment or 8
+            ids = [i for k in args.episode for i in heldout_objectnav_ids(per, episode=k)]
     except ValueError as e:
         p.error(str(e))
     print(" ".join(ids))
