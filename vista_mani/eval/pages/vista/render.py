@@ -104,6 +104,7 @@ def intro(results: VistaResults) -> list[str]:
         "breakdowns) are in [baselines.md](baselines.md).",
         "",
         *VAL_INFORMED,
+        *FRESH_HELDOUT,
     ]
 
 
@@ -239,6 +240,29 @@ def objectnav_lines(section: ObjectNavSection | None) -> list[str]:
     lines += ["", f"![success versus path length](figures/{LENGTH_FIGURE})", ""]
     return lines
 
+
+FRESH_HELDOUT = [
+    "**A fresh held-out train set** (2026-12-17, at 5b127f0, after the val rows; no agent "
+    "changed): the design choices above were checked on the first episode of each held-out "
+    "(apartment, category) pair. On the *second* ones (`python -m vista_mani.offline.heldout "
+    "--per-apartment 12 --episode 1`, 72 episodes no choice was made on; `runs/h14/v72b_head`, "
+    "`runs/h14/cow72b_head`), VISTA has SR 84.7, SPL 56.1 and CoW + learned SR 88.9, SPL 63.1: "
+    "VISTA minus CoW is -4.2 [-11.1, +2.8] SR and -7.0 [-13.4, -0.5] SPL (70 of 72 "
+    "trajectories differ; VISTA wins 2 episodes, loses 5). VISTA's +4.2 over CoW on the first "
+    "48 held-out episodes did not carry over: those 48 were also where its choices were made.",
+    "",
+    "- Why stage 2 cannot verify: at VISTA's accepted stops the filter agrees on none of the "
+    "detected pixels in 12 of its 61 successes there (13 of 66 on the first set), about as "
+    "often as in its wrong-place stops (2 of 7). Rejecting a stop at zero agreement would "
+    "lose more successes than it saves, which is why `reject_support` is 0.",
+    "- What the wrong-place stops are: replayed with the ground-truth segmentation, 6 of "
+    "VISTA's 7 there are the localizer calling another target category the goal at 0.5-0.9 m "
+    "(an apple a bowl, a mug an alarm clock or an apple, a vase a laptop, a laptop a mug or a "
+    "vase), with the goal class the arg-max of 88-100 % of the detected pixels. Neither the "
+    "goal map's repeated views nor the filter tells these apart. The seventh stopped facing the "
+    "right garbage can 1.9 m away.",
+    "",
+]
 
 EARLIER = "(earlier runs, with earlier models, are in the git history of docs/results.md)"
 
