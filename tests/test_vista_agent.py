@@ -12,10 +12,10 @@ pytest.importorskip("diffusers")
 from vista_mani.agents.api import PolicyOptionError  # noqa: E402
 from vista_mani.agents.registry import policy_is_privileged  # noqa: E402
 from vista_mani.agents.vista import ais  # noqa: E402
-from vista_mani.agents.vista.agent import VistaPolicy, direction_peak  # noqa: E402
+from vista_mani.agents.vista.agent import VistaPolicy  # noqa: E402
 from vista_mani.agents.vista.imagination import diffusion  # noqa: E402
 from vista_mani.agents.vista.models import paf  # noqa: E402
-from vista_mani.agents.vista.perception import describe_attention  # noqa: E402
+from vista_mani.agents.vista.perception import describe_attention, direction_peak  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -177,7 +177,8 @@ class _FixedFilter(torch.nn.Module):
 
 
 def _stop_episode(models, box_world, run_episode, filter_value: float | None, **opts):
-    p = VistaPolicy(**models, filter=filter_value is not None, **opts)
+    # no crop verifier: it would decide instead of the filter (tests/test_crop_verifier.py)
+    p = VistaPolicy(**models, filter=filter_value is not None, verifier="none", **opts)
     # a localizer that sees the target perfectly (the test-only mask), so only stage 2 decides
     p.localizer.text.relevance = lambda obs: obs["test_mask"].astype(np.float32)
     if filter_value is not None:
@@ -217,7 +218,7 @@ def test_stage_three_stops_facing_the_goal(models, box_world, run_episode):
 
     ends = {}
     for cot in (True, False):
-        p = VistaPolicy(**models, cot=cot, spin_steps=0)
+        p = VistaPolicy(**models, cot=cot, spin_steps=0, verifier="none")
         p.localizer.text.relevance = lambda obs: obs["test_mask"].astype(np.float32)
         p.alignment.paf = _FixedFilter(1.0)
         world = box_world.BoxWorld(
@@ -255,6 +256,12 @@ def test_options_and_privilege(models):
         VistaPolicy(**models, reasoner="oracle")
     with pytest.raises(PolicyOptionError, match="reject_support=1.5: must be in"):
         VistaPolicy(**models, reject_support=1.5)
+    with pytest.raises(PolicyOptionError, match="verifier='owl': must be one of"):
+        VistaPolicy(**models, verifier="owl")
+    with pytest.raises(PolicyOptionError, match="verifier=clip needs verifier_path"):
+        VistaPolicy(**models, verifier="clip")
+    with pytest.raises(PolicyOptionError, match="missing.pt"):
+        VistaPolicy(**models, verifier_path="/nonexistent/missing.pt")
     with pytest.raises(PolicyOptionError, match="only for reasoner=rules"):
         VistaPolicy(**models, reasoner="openai", reasoner_url="http://x/v1", reject_support=0.2)
 

@@ -42,6 +42,12 @@ DATA_COMMANDS: dict[str, LazyCommand] = {
         "cli",
         "render goal views + captions and the alignment filter's observations + masks",
     ),
+    "verifier": LazyCommand(
+        "vista_mani.offline.verifier_data",
+        "add_arguments",
+        "cli",
+        "crops of the localizer's detections along CoW's train trajectories (crop verifier)",
+    ),
 }
 RESULTS_COMMANDS: dict[str, LazyCommand] = {
     "baselines": LazyCommand(
@@ -118,5 +124,11 @@ TRAIN_COMMANDS: dict[str, LazyCommand] = {
         "add_arguments",
         "cli",
         "train the learned route-instruction parser (R2R sub-instructions; shipped weights)",
+    ),
+    "verifier": LazyCommand(
+        "vista_mani.offline.verifier_train",
+        "add_arguments",
+        "cli",
+        "train the crop verifier (VISTA stage 2's close look at a detection; shipped weights)",
     ),
 }

@@ -107,9 +107,13 @@ def goal_text(task: TaskSpec) -> str:
         return ground_instruction(task.instruction).landmark
     if task.instruction:
         return task.instruction
+    return category_words(task.target_category)
+
+
+def category_words(category: str) -> str:
+    """A category id as words ("AlarmClock" -> "alarm clock", "BasketBall" -> "basketball")."""
     special = {"BasketBall": "basketball", "GarbageCan": "garbage can", "HousePlant": "house plant"}
-    cat = task.target_category
-    return special.get(cat) or re.sub(r"(?<!^)(?=[A-Z])", " ", cat).lower()
+    return special.get(category) or re.sub(r"(?<!^)(?=[A-Z])", " ", category).lower()
 
 
 class GroundTruthLocalizer(Localizer):

@@ -38,7 +38,6 @@ action, per-stage latency) that the runner writes to ``traces/<episode>.jsonl``.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, replace
@@ -54,7 +53,12 @@ from vista_mani.agents.nav.mapping import Pose2D
 from vista_mani.agents.vista.ais import ImaginationScheduler, resolve_thresholds
 from vista_mani.agents.vista.alignment_memory import AlignmentMemory
 from vista_mani.agents.vista.captions.template import TemplateCaptioner
-from vista_mani.agents.vista.components import build_filter, build_imaginer, build_reasoner
+from vista_mani.agents.vista.components import (
+    build_filter,
+    build_imaginer,
+    build_reasoner,
+    build_verifier,
+)
 from vista_mani.agents.vista.immediate import furniture_points, searched_furniture
 from vista_mani.agents.vista.perception import (
     ImagineAndAlign,
@@ -62,6 +66,7 @@ from vista_mani.agents.vista.perception import (
     VistaPerception,
     as_rgb8,
     describe_attention,
+    direction_peak,
     filter_agreement,
 )
 from vista_mani.agents.vista.reasoning.base import (
@@ -74,22 +79,6 @@ from vista_mani.agents.vista.reasoning.base import (
 from vista_mani.agents.vista.route_goal import route_immediate
 from vista_mani.envs.actions import ACTIONS
 from vista_mani.envs.actions import STOP as STOP_ACTION
-
-
-def direction_peak(amap: np.ndarray, bearing_deg: float, hfov_deg: float = 90.0) -> float:
-    """The strongest response of ``amap`` in the image column band a bearing falls in (0 when
-    out of view). Why the peak, not the mean: goal maps are sparse (a mug covers < 1 % of the
-    view), so a band mean stays near 0 and could never outweigh a metre of path in the reasoner;
-    the peak reads as "how sure is the map that the goal lies this way", in [0, 1]."""
-    half = hfov_deg / 2
-    if abs(bearing_deg) > half:
-        return 0.0
-    w = amap.shape[1]
-    # bearing is CCW-positive (left); image x grows to the right
-    x = (0.5 - math.tan(math.radians(bearing_deg)) / (2 * math.tan(math.radians(half)))) * w
-    lo, hi = int(max(0, x - w / 8)), int(min(w, x + w / 8))
-    return float(amap[:, lo:hi].max()) if hi > lo else 0.0
-
 
 REASK_STEPS = 8
 """An approach decision stands this many steps unless the goal map's instances change."""
@@ -117,10 +106,10 @@ class VistaPolicy(CowPolicy):
     train episodes), ``inpaint_every``, ``paf_weights``, ``filter_precision`` (``int8`` or
     ``fp32``; default int8 for the shipped filter, fp32 with ``paf_weights``), ``reject_support``
     (the ``rules`` reasoner's stage-2 rejection level: filter support below it rejects),
-    ``threshold`` (the localizer's evidence threshold, default: its calibrated one),
-    ``commonsense`` (ESC-style
-    evidence as a reasoner cue and the immediate goal's landmarks), ``seed``; R2R: ``route`` and
-    ``parser`` as in ``cow`` (:mod:`vista_mani.agents.nav.route_follow`).
+    ``verifier`` (stage 2's crop verifier: ``learned``, ``clip`` with ``verifier_path=DIR``, or
+    ``none``), ``threshold`` (the localizer's evidence threshold, default: its calibrated one),
+    ``commonsense`` (ESC-style evidence as a reasoner cue and the immediate goal's landmarks),
+    ``seed``; R2R: ``route`` and ``parser`` as in ``cow``.
     """
 
     def __init__(
@@ -143,6 +132,8 @@ class VistaPolicy(CowPolicy):
         paf_weights: str | None = None,
         filter_precision: str | None = None,
         reject_support: float | None = None,
+        verifier: str = "learned",
+        verifier_path: str | None = None,
         threshold: float | None = None,
         commonsense: bool = True,
         seed: int = 0,
@@ -183,6 +174,7 @@ class VistaPolicy(CowPolicy):
         self.reasoner = build_reasoner(
             reasoner, reasoner_path, reasoner_lora, reasoner_url, reasoner_model, reject_support
         )
+        self.verifier = build_verifier(verifier, verifier_path)
         self.captioner = TemplateCaptioner(localizer=self.localizer.text)
         self.alignment: ImagineAndAlign | None = None
         self.memory: AlignmentMemory | None = None
@@ -225,6 +217,7 @@ class VistaPolicy(CowPolicy):
         self._attention: np.ndarray | None = None  # A_t (None without a filter)
         self._attention_text = ""
         self._evidence: np.ndarray | None = None  # L_t, the localizer's map
+        self._rgb8: np.ndarray | None = None  # this frame, for the crop verifier
         self._immediate: tuple[str, str] = ("", "")  # (furniture, caption) of dynamic mode
         self._decisions: list[dict] = []  # this step's reasoner calls
         self._frontier_input: ReasoningInput | None = None
@@ -309,7 +302,7 @@ class VistaPolicy(CowPolicy):
         """Steps 1-3 of the module docstring; returns L_t for the goal map."""
         pose = self.tracker.pose
         evidence = self.timer.run("localizer", self.localizer.text.relevance, obs)
-        self._evidence = evidence
+        self._evidence, self._rgb8 = evidence, as_rgb8(obs["rgb"])
         if self.commonsense_cue is not None:
             self.timer.run("commonsense", self.commonsense_cue.observe, obs, pose, self.map)
         mode = self.ais.update((pose.x, pose.y), self._blocked_streak)
@@ -341,7 +334,7 @@ class VistaPolicy(CowPolicy):
                 exclude=searched_furniture(self.commonsense_cue, self.ais.positions),
             )
         attention, similarity = self.alignment.attend(
-            as_rgb8(obs["rgb"]),
+            self._rgb8,
             evidence.shape,
             self.goal,
             self.category,
@@ -376,6 +369,15 @@ class VistaPolicy(CowPolicy):
         if not det.any():
             return -1.0
         return filter_agreement(self._attention, det, self.alignment.threshold)
+
+    def _verified(self, obs_rgb: np.ndarray | None) -> float:
+        """The crop verifier's p(goal) for the largest detected component of this frame; -1 when
+        there is no verifier, no category (routes) or no component."""
+        if self.verifier is None or self.category is None or obs_rgb is None:
+            return -1.0
+        mask = self._evidence >= self.threshold
+        p = self.timer.run("verifier", self.verifier.score, obs_rgb, mask, self.category)
+        return -1.0 if p is None else float(p)
 
     def _memory_support(self, inst: GoalInstance) -> float:
         """The alignment memory's mean probability over the instance's cells; -1 when there is no
@@ -430,17 +432,19 @@ class VistaPolicy(CowPolicy):
         if inst is None:
             return None
         agree, mem = self._agreement(), self._memory_support(inst)
+        verifier = self._verified(self._rgb8)
         dist = float(evidence.instance_nearest.get(inst.id, inst.distance(pose)))
         attempts = self._closer.get(inst.id, 0)
         stop = Candidate(
             STOP,
             f"stop at the instance {dist:.2f} m away ({evidence.instance_pixels.get(inst.id, 0)} "
-            f"pixels; filter agreement {agree:.2f}, memory {mem:.2f})",
+            f"pixels; filter agreement {agree:.2f}, memory {mem:.2f}, verifier {verifier:.2f})",
             (
                 ("distance_m", dist),
                 ("pixels", float(evidence.instance_pixels.get(inst.id, 0))),
                 ("agreement", agree),
                 ("memory", mem),
+                ("verifier", verifier),
                 ("attempts", float(attempts)),
             ),
             kind="stop",

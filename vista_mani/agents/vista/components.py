@@ -100,3 +100,23 @@ def build_filter(weights: str | None, precision: str | None, int8_weights: str |
         except paf_int8.QuantizationError as e:
             raise PolicyOptionError(f"option filter_precision=int8: {e}") from e
     return paf, threshold
+
+
+VERIFIERS = ("learned", "clip", "none")
+
+
+def build_verifier(name: str, path: str | None):
+    """Stage 2's crop verifier (:mod:`vista_mani.agents.vista.models.crop_verifier`), or None for
+    ``none``; a bad name or file is a PolicyOptionError naming the option."""
+    if name not in VERIFIERS:
+        raise PolicyOptionError(f"option verifier={name!r}: must be one of {', '.join(VERIFIERS)}")
+    if name == "none":
+        return None
+    if name == "clip" and not path:
+        raise PolicyOptionError("verifier=clip needs verifier_path=DIR (a local CLIP checkpoint)")
+    from vista_mani.agents.vista.models.crop_verifier import make_verifier
+
+    try:
+        return make_verifier(name, path)
+    except Exception as e:  # VerifierError, or a local checkpoint failing in its own way
+        raise PolicyOptionError(f"option verifier={name} (verifier_path={path!r}): {e}") from e

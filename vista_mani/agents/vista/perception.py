@@ -17,6 +17,7 @@ Nothing here reads privileged observations.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import OrderedDict
 from collections.abc import Callable
@@ -274,3 +275,18 @@ class ImagineAndAlign:
 
         with torch.no_grad():
             return self.paf.encode_imagined(imagined, inpainted)
+
+
+def direction_peak(amap: np.ndarray, bearing_deg: float, hfov_deg: float = 90.0) -> float:
+    """The strongest response of ``amap`` in the image column band a bearing falls in (0 when
+    out of view). Why the peak, not the mean: goal maps are sparse (a mug covers < 1 % of the
+    view), so a band mean stays near 0 and could never outweigh a metre of path in the reasoner;
+    the peak reads as "how sure is the map that the goal lies this way", in [0, 1]."""
+    half = hfov_deg / 2
+    if abs(bearing_deg) > half:
+        return 0.0
+    w = amap.shape[1]
+    # bearing is CCW-positive (left); image x grows to the right
+    x = (0.5 - math.tan(math.radians(bearing_deg)) / (2 * math.tan(math.radians(half)))) * w
+    lo, hi = int(max(0, x - w / 8)), int(min(w, x + w / 8))
+    return float(amap[:, lo:hi].max()) if hi > lo else 0.0

@@ -17,6 +17,7 @@ from vista_mani.eval.pages.models_paf import (
     paf_section,
     paf_trained_on,
 )
+from vista_mani.eval.pages.models_verifier import verifier_section
 from vista_mani.eval.pages.tables import (
     format_number,
     format_percent,
@@ -105,6 +106,7 @@ def write_models_md(path: str | Path, res: dict) -> str:
         ("localizer v1 (`learned_text`)", loc, "train localizer"),
         ("diffusion imaginer", dif, "train imagination"),
         (paf_label(paf) if paf else "Perceptual Alignment Filter", paf, "train paf"),
+        ("crop verifier", _card("crop_verifier.json"), "train verifier"),
     ):
         if not c:
             lines.append(f"| {label} | not trained yet (`vista-mani {cmd}`) | | | | | |")
@@ -142,6 +144,14 @@ def write_models_md(path: str | Path, res: dict) -> str:
         lines += paf_reproduce_lines(paf)
     if _card("paf_int8.json"):
         lines += ["python -m vista_mani.offline.paf_quantize    # paf_int8.pt, the int8 filter"]
+    ver = _card("crop_verifier.json")
+    if ver:
+        lines += [
+            "vista-mani data verifier --out runs/verifier_data/train",
+            "vista-mani data verifier --out runs/verifier_data/heldout --heldout --episode 3 "
+            "--per-apartment 6",
+            replay_command("verifier", ver),
+        ]
     lines += [
         "vista-mani results imagination               # this page, the contact sheet",
         "```",
@@ -172,6 +182,7 @@ def write_models_md(path: str | Path, res: dict) -> str:
         "localizer v1": (loc, replay_command("localizer", loc) if loc else ""),
         "diffusion imaginer": (dif, replay_command("imagination", dif) if dif else ""),
         "Perceptual Alignment Filter": (paf, paf_replay_command(paf) if paf else ""),
+        "crop verifier": (ver, replay_command("verifier", ver) if ver else ""),
     }
     lines += _reproductions(current)
     if dif:
@@ -291,6 +302,7 @@ def write_models_md(path: str | Path, res: dict) -> str:
             f"positives {format_percent(v.get('negative', {}).get('fpr'))} %. Details: docs/baselines.md.",
             "",
         ]
+    lines += verifier_section(_card("crop_verifier.json"))
     lines += [
         "## Real pretrained models from a local path",
         "",
@@ -302,6 +314,8 @@ def write_models_md(path: str | Path, res: dict) -> str:
         "- Qwen2-VL captioner: `QwenVLCaptioner(path=DIR)` (tests/test_qwen_captioner.py).",
         "- torchvision ResNet-18 weights for the filter: `vista-mani train paf --resnet-weights "
         "resnet18-f37072fd.pth` (tests/test_vista_modules.py).",
+        "- CLIP as VISTA's crop verifier: `--agent-opt verifier=clip --agent-opt "
+        "verifier_path=DIR` (tests/test_crop_verifier.py).",
         "",
     ]
     text = "\n".join(lines)

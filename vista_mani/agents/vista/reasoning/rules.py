@@ -28,7 +28,11 @@ The three stages change decisions, not only the text:
    there (probability >= ``memory_accept``); else *closer* (another viewpoint) while ``attempts <
    closer_limit``; then *reject* if the filter still sees nothing (``agreement < reject_support``
    and no positive memory), else *accept* (the localizer's repeated close views outweigh a
-   lukewarm filter).
+   lukewarm filter). With a crop verifier (``verifier`` = its p(goal) for the detection, >= 0)
+   the verifier decides instead: *accept* at ``verifier >= verifier_accept``, else *closer* while
+   ``attempts < closer_limit``, then *reject* below ``verifier_reject``. Why it overrides the
+   filter: on held-out train stops the filter's agreement was 0 as often at true stops as at
+   false ones, while the verifier sees the crop at full resolution.
 3. **Decision justification** chooses the candidate with the best score; Stop is chosen only here,
    and only with an *accept* verdict.
 
@@ -74,6 +78,8 @@ class RulesReasoner(Reasoner):
         reject_support: float = 0.0,
         memory_accept: float = 0.7,
         closer_limit: int = 2,
+        verifier_accept: float = 0.5,
+        verifier_reject: float = 0.5,
         explore_value: float = -2.0,
         confirmed_bonus: float = 2.0,
     ):
@@ -94,6 +100,8 @@ class RulesReasoner(Reasoner):
         self.reject_support = float(reject_support)
         self.memory_accept = float(memory_accept)
         self.closer_limit = int(closer_limit)
+        self.verifier_accept = float(verifier_accept)
+        self.verifier_reject = float(verifier_reject)
         self.explore_value = float(explore_value)
         self.confirmed_bonus = float(confirmed_bonus)
 
@@ -109,6 +117,8 @@ class RulesReasoner(Reasoner):
             "reject_support": self.reject_support,
             "memory_accept": self.memory_accept,
             "closer_limit": self.closer_limit,
+            "verifier_accept": self.verifier_accept,
+            "verifier_reject": self.verifier_reject,
             "explore_value": self.explore_value,
             "confirmed_bonus": self.confirmed_bonus,
         }
@@ -137,6 +147,13 @@ class RulesReasoner(Reasoner):
             if 0.0 <= f < self.reject_support and c.cue("frames") >= 2:
                 return "reject"
             return "accept" if f >= self.accept_support or c.cue("confirmed") else "closer"
+        v = c.cue("verifier", -1.0)
+        if v >= 0:  # the crop verifier's close look decides (see the module docstring)
+            if v >= self.verifier_accept:
+                return "accept"
+            if c.cue("attempts") < self.closer_limit:
+                return "closer"
+            return "reject" if v < self.verifier_reject else "accept"
         agree, mem = c.cue("agreement", -1.0), c.cue("memory", -1.0)
         if agree < 0 and mem < 0:  # no filter at all: the localizer's close look decides
             return "accept"

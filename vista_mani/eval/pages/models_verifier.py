@@ -1,0 +1,48 @@
+"""The crop verifier's part of ``docs/models.md``, rendered from its card ``crop_verifier.json``."""
+
+from __future__ import annotations
+
+from vista_mani.eval.pages.tables import format_number, table_header, table_row
+
+
+def verifier_section(card: dict) -> list[str]:
+    """What the verifier is, what it was trained on, and how it separates the localizer's true
+    detections from its false alarms on held-out TRAIN apartments (the card's measurements)."""
+    if not card:
+        return []
+    m, d = card.get("metrics_heldout", {}), card.get("data", {})
+    n = m.get("n_stop_like", {})
+    lines = [
+        "## Crop verifier (`verifier=learned`, VISTA's stage 2)",
+        "",
+        "Why: on held-out train episodes most of VISTA's wrong-place stops were the localizer "
+        "calling another target category the goal at 0.5-0.9 m, with the goal class the arg-max "
+        "of nearly every detected pixel, and the filter's agreement was 0 at true stops as often "
+        "as at false ones. The verifier looks at the detection's crop at the observation's full "
+        "resolution (224 px, where the localizer sees 112): a square around the largest detected "
+        "component, 48x48 RGB plus the component's mask, and the goal category as an embedding; "
+        f"{card.get('parameters', 0):,} parameters, fp16. Adaptation to a small CPU model: the "
+        "seed's VLM verification becomes this classifier plus the rules of stage 2 (accept, look "
+        "closer, reject).",
+        "",
+        f"Data (`vista-mani data verifier`): crops of every target category's detections along CoW's "
+        f"trajectories, {d.get('train', {}).get('n', 0):,} from train apartments and "
+        f"{d.get('heldout', {}).get('n', 0):,} from the held-out train apartments (measurement and "
+        "checkpoint selection), labelled from the ground-truth segmentation (true: >= 30 % of the "
+        "component on the category; false: < 5 %).",
+        "",
+        f"Held-out train AUC, true detection vs false alarm: {format_number(m.get('auc_all'), 3)} "
+        f"over all crops, {format_number(m.get('auc_stop_like'), 3)} over stop-like ones (>= "
+        f"{card.get('train_config', {}).get('stop_pixels', '?')} pixels: {n.get('true', 0)} true, "
+        f"{n.get('false', 0)} false), where the component's pixel count alone gives "
+        f"{format_number(m.get('pixels_auc_stop_like'), 3)}.",
+        "",
+        *table_header(["p(goal) threshold", "true stop-like kept %", "false stop-like kept %"]),
+    ]
+    for t, k in sorted(m.get("kept_at_threshold", {}).items()):
+        lines.append(
+            table_row(
+                [t, format_number(100 * k["true_kept"], 1), format_number(100 * k["false_kept"], 1)]
+            )
+        )
+    return [*lines, ""]

@@ -1,0 +1,197 @@
+"""``vista-mani train verifier``: train the crop verifier (stage 2's close look) on its crops.
+
+Writes ``data/models/crop_verifier.pt`` (fp16) with its card ``crop_verifier.json`` (config, data
+hashes, training history, the held-out measurements). Data: ``vista-mani data verifier`` folders,
+``--data`` from the train apartments and ``--heldout-data`` from the held-out train apartments
+(:mod:`.verifier_data`). ``--resume`` continues ``<work>/checkpoint.pt`` bit-exactly.
+
+Training: BCE with the positives down-weighted to the negatives' total (false alarms are the rarer,
+costlier class), AdamW with the shared warm-up + cosine schedule (:class:`.train_loop.TrainLoop`),
+horizontal flips and a per-channel gain/offset jitter of the RGB. Selection on TRAIN only: every
+``eval_every`` steps the AUC on the held-out apartments' crops of *stop-like* detections (>=
+``stop_pixels`` pixels, the size of a close look) drives early stopping and picks the shipped step.
+Printed at the end: that AUC and the localizer's own (its mean class probability has no place here:
+the data keep only the component, so the baseline is the component's pixel count).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from vista_mani.agents.vista.models import crop_verifier as cv
+from vista_mani.offline.train_loop import TrainLoop, start_run
+from vista_mani.offline.verifier_data import load
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training run settings (defaults: about 10 minutes on 1 CPU thread)."""
+
+    data: str = "runs/verifier_data/train"
+    heldout_data: str = "runs/verifier_data/heldout"
+    out: str = str(cv.default_weights_path())
+    work: str = "runs/verifier_train"
+    seed: int = 0
+    steps: int = 2000
+    batch: int = 64
+    lr: float = 2e-3
+    warmup: int = 100
+    weight_decay: float = 1e-4
+    eval_every: int = 200
+    patience: int = 4
+    time_limit_min: float = 30.0
+    stop_at: int = 0
+    threads: int = 1
+    jitter: float = 0.1
+    stop_pixels: int = 20
+
+
+def auc(scores: np.ndarray, labels: np.ndarray) -> float:
+    """P(true > false) + P(tie) / 2 (nan when a side is empty)."""
+    from scipy.stats import rankdata
+
+    labels = np.asarray(labels, bool)
+    n1, n0 = int(labels.sum()), int((~labels).sum())
+    if n1 == 0 or n0 == 0:
+        return float("nan")
+    r = rankdata(scores)
+    return float((r[labels].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
+
+
+def predict(
+    model: cv.CropVerifierNet, x: np.ndarray, c: np.ndarray, batch: int = 512
+) -> np.ndarray:
+    model.eval()
+    out = []
+    with torch.inference_mode():
+        for i in range(0, len(x), batch):
+            logit = model(cv.to_input(x[i : i + batch]), torch.from_numpy(c[i : i + batch]).long())
+            out.append(torch.sigmoid(logit).numpy())
+    model.train()
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def measure(model, held: dict, stop_pixels: int) -> dict:
+    """AUCs on all held-out crops and on stop-like ones, with the pixel-count baseline, and the
+    share of true / false stop-like detections each threshold keeps."""
+    p = predict(model, held["x"], held["c"].astype(np.int64))
+    y, big = held["y"], held["pixels"] >= stop_pixels
+    keep = {
+        f"{t:.1f}": {
+            "true_kept": float((p[big & y] >= t).mean()) if (big & y).any() else float("nan"),
+            "false_kept": float((p[big & ~y] >= t).mean()) if (big & ~y).any() else float("nan"),
+        }
+        for t in (0.1, 0.2, 0.3, 0.5, 0.7)
+    }
+    return {
+        "auc_all": auc(p, y),
+        "auc_stop_like": auc(p[big], y[big]),
+        "pixels_auc_stop_like": auc(held["pixels"][big], y[big]),
+        "n_all": int(len(y)),
+        "n_stop_like": {"true": int((big & y).sum()), "false": int((big & ~y).sum())},
+        "kept_at_threshold": keep,
+    }
+
+
+def file_hash(folder: str) -> str:
+    h = hashlib.sha256()
+    for f in sorted(Path(folder).glob("chunk_*.npz")):
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict:
+    from vista_mani.envs.scenes.spec import TARGET_CATEGORIES
+
+    rng, work = start_run(cfg)
+    data, held = load(cfg.data), load(cfg.heldout_data)
+    model = cv.CropVerifierNet(cv.NetConfig(classes=tuple(TARGET_CATEGORIES)))
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    loop = TrainLoop(cfg, work, model, opt, rng, higher_is_better=True)
+    loop.start("verifier", resume=resume, progress=progress)
+    y = data["y"]
+    pos_weight = torch.tensor(float((~y).sum()) / max(1.0, float(y.sum())))
+    while loop.running:
+        loop.set_lr()
+        i = rng.integers(0, len(y), cfg.batch)
+        x = cv.to_input(data["x"][i])
+        if rng.random() < 0.5:
+            x = x.flip(3)
+        g = torch.from_numpy(rng.normal(0, cfg.jitter, (len(i), 3, 2))).float()
+        x[:, :3] = x[:, :3] * (1 + g[..., :1, None]) + g[..., 1:, None]
+        logit = model(x, torch.from_numpy(data["c"][i].astype(np.int64)))
+        target = torch.from_numpy(y[i].astype(np.float32))
+        loss = F.binary_cross_entropy_with_logits(logit, target, pos_weight=pos_weight)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if loop.step_done(loss.item()):
+            m = measure(model, held, cfg.stop_pixels)
+            if loop.record(m["auc_stop_like"], auc_stop_like=m["auc_stop_like"]):
+                break
+    fields = loop.finish()
+    m = measure(model, held, cfg.stop_pixels)
+    out = Path(cfg.out)
+    card = {
+        "model": "crop verifier (VISTA stage 2's close look), "
+        "vista_mani.agents.vista.models.crop_verifier",
+        "weights": str(out),
+        "train_config": asdict(cfg),
+        "data": {
+            "manifest_hash": file_hash(cfg.data),
+            "train": {"folder": cfg.data, "sha256_16": file_hash(cfg.data), "n": int(len(y))},
+            "heldout": {
+                "folder": cfg.heldout_data,
+                "sha256_16": file_hash(cfg.heldout_data),
+                "n": int(len(held["y"])),
+            },
+        },
+        "parameters": int(sum(p.numel() for p in model.parameters())),
+        **fields,
+        "metrics_heldout": m,
+    }
+    cv.save_weights(model, cv.CropConfig(), out, card)
+    card["weights_bytes"] = out.stat().st_size
+    out.with_suffix(".json").write_text(json.dumps(card, indent=1))
+    return card
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    d = TrainConfig()
+    for name in ("data", "heldout_data", "out", "work"):
+        p.add_argument("--" + name.replace("_", "-"), default=getattr(d, name))
+    for name in ("steps", "seed", "eval_every", "stop_at", "threads"):
+        p.add_argument("--" + name.replace("_", "-"), type=int, default=getattr(d, name))
+    p.add_argument("--time-limit-min", type=float, default=d.time_limit_min)
+    p.add_argument("--resume", action="store_true", help="continue <work>/checkpoint.pt")
+
+
+def cli(args: argparse.Namespace) -> int:
+    cfg = replace(
+        TrainConfig(),
+        **{
+            k: getattr(args, k)
+            for k in ("data", "heldout_data", "out", "work", "steps", "seed", "eval_every")
+            + ("stop_at", "threads", "time_limit_min")
+        },
+    )
+    try:
+        card = train(cfg, resume=args.resume)
+    except FileNotFoundError as e:
+        print(f"vista-mani train verifier: {e}", file=sys.stderr)
+        return 2
+    m = card["metrics_heldout"]
+    print(
+        f"wrote {cfg.out}: held-out AUC {m['auc_all']:.3f} (all), {m['auc_stop_like']:.3f} "
+        f"(stop-like; pixel count alone {m['pixels_auc_stop_like']:.3f})"
+    )
+    return 0
