@@ -17,21 +17,19 @@ Per step (all from the agent's own sensors; nothing privileged):
    localizer's map L_t feeds the goal map (:mod:`vista_mani.agents.nav.goal_map`), as in ``cow``.
 4. **Reasoning** over explore / approach / verify / stop
    (:mod:`vista_mani.agents.vista.reasoning`): *stop* -- when the goal map verifies an instance at
-   close range, stage 2 checks it against A_t and the memory (accept, look closer, reject) and
-   Stop happens only when stage 3 chooses it, facing the instance (an accepted one off-centre is
-   turned to first; a first "look closer" looks again facing it); *approach* -- which goal-map
-   instance to go for, or to keep exploring (an instance the filter has looked at and not
-   aligned with is set aside);
-   *explore* -- which of the four nearest frontiers, from A_t's peak in each direction, the
-   memory near it, the immediate goal seen near it (dynamic mode), commonsense, distance and
-   continuity. Stage 1 grounds the weights in the mode: static follows the final goal's
-   alignment, dynamic the immediate goal and the priors of where the goal is likely.
+   close range, stage 2 checks it with the crop verifier (else A_t and the memory): accept, look
+   closer, reject; Stop happens only when stage 3 chooses it, facing the instance; *approach* --
+   which goal-map instance to go for, or to keep exploring (one the filter looked at and did not
+   align with is set aside); *explore* -- which of the four nearest frontiers, from A_t's peak in
+   each direction, the memory near it, the immediate goal seen near it (dynamic mode),
+   commonsense, distance and continuity. Stage 1 grounds the weights in the mode: static follows
+   the final goal's alignment, dynamic the immediate goal and the priors of where it is likely.
 5. The CoW stack turns the choice into discrete actions.
 
 Ablations: ``imagination=false`` (blank imagined inputs, no immediate goal, no s_t: the scheduler
 has nothing to choose), ``filter=false`` (no A_t, no memory: stage 2 has the localizer alone),
-``ais=false`` (always dynamic), ``cot=false`` (raw cues, fixed weights, no verification: Stop
-whenever the localizer verifies). :meth:`VistaPolicy.episode_trace` returns the per-step record
+``ais=false`` (always dynamic), ``cot=false`` (raw cues, fixed weights, no verification, so no
+crop verifier either: Stop whenever the localizer verifies). :meth:`VistaPolicy.episode_trace` returns the per-step record
 (mode, u_t, s_t, captions, attention summary, every decision with its verdicts and CoT text,
 action, per-stage latency) that the runner writes to ``traces/<episode>.jsonl``.
 """
@@ -107,7 +105,7 @@ class VistaPolicy(CowPolicy):
     ``fp32``; default int8 for the shipped filter, fp32 with ``paf_weights``), ``reject_support``
     (the ``rules`` reasoner's stage-2 rejection level: filter support below it rejects),
     ``verifier`` (stage 2's crop verifier: ``learned``, ``clip`` with ``verifier_path=DIR``, or
-    ``none``), ``threshold`` (the localizer's evidence threshold, default: its calibrated one),
+    ``none``) with ``verifier_accept`` / ``verifier_reject`` (its p(goal) levels), ``threshold`` (the localizer's evidence threshold, default: its calibrated one),
     ``commonsense`` (ESC-style evidence as a reasoner cue and the immediate goal's landmarks),
     ``seed``; R2R: ``route`` and ``parser`` as in ``cow``.
     """
@@ -134,6 +132,8 @@ class VistaPolicy(CowPolicy):
         reject_support: float | None = None,
         verifier: str = "learned",
         verifier_path: str | None = None,
+        verifier_accept: float | None = None,
+        verifier_reject: float | None = None,
         threshold: float | None = None,
         commonsense: bool = True,
         seed: int = 0,
@@ -172,7 +172,14 @@ class VistaPolicy(CowPolicy):
         self.timer = StageTimer()
         self.localizer = VistaPerception(self._perceive)
         self.reasoner = build_reasoner(
-            reasoner, reasoner_path, reasoner_lora, reasoner_url, reasoner_model, reject_support
+            reasoner,
+            reasoner_path,
+            reasoner_lora,
+            reasoner_url,
+            reasoner_model,
+            reject_support,
+            verifier_accept=verifier_accept,
+            verifier_reject=verifier_reject,
         )
         self.verifier = build_verifier(verifier, verifier_path)
         self.captioner = TemplateCaptioner(localizer=self.localizer.text)
@@ -361,8 +368,7 @@ class VistaPolicy(CowPolicy):
         return evidence
 
     def _agreement(self) -> float:
-        """The share of the localizer's detected pixels that A_t (dilated) also marks; -1 when
-        there is no filter or nothing is detected."""
+        """The share of the detected pixels that A_t (dilated) marks; -1: no filter or detection."""
         if self._attention is None or self._evidence is None:
             return -1.0
         det = self._evidence >= self.threshold
@@ -380,9 +386,8 @@ class VistaPolicy(CowPolicy):
         return -1.0 if p is None else float(p)
 
     def _memory_support(self, inst: GoalInstance) -> float:
-        """The alignment memory's mean probability over the instance's cells; -1 when there is no
-        memory or none of its cells was ever in the filter's view (``support`` gives exactly 0
-        then: a seen cell's probability is at least sigmoid of the clamp, > 0)."""
+        """The alignment memory's mean probability over the instance's cells; -1: no memory, or no
+        cell ever in the filter's view (``support`` is exactly 0 then, > 0 for a seen cell)."""
         if self.memory is None:
             return -1.0
         s = float(self.memory.support(inst.xy, 0.15))

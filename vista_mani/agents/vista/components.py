@@ -37,16 +37,20 @@ def build_reasoner(
     url: str | None,
     model: str,
     reject_support: float | None = None,
+    **levels: float | None,
 ) -> Reasoner:
     """The reasoner the policy options ask for; a missing or bad option is a PolicyOptionError.
-    ``reject_support``: the ``rules`` backend's stage-2 rejection level (None: its default)."""
+    ``reject_support`` and ``levels`` (``verifier_accept``, ``verifier_reject``): the ``rules``
+    backend's stage-2 levels, in [0, 1] (None: its default)."""
     opts: dict[str, Any] = {}
-    if reject_support is not None:
+    for key, value in {"reject_support": reject_support, **levels}.items():
+        if value is None:
+            continue
         if name != "rules":
-            raise PolicyOptionError(f"option reject_support: only for reasoner=rules, not {name}")
-        if not 0.0 <= float(reject_support) <= 1.0:
-            raise PolicyOptionError(f"option reject_support={reject_support}: must be in [0, 1]")
-        opts["reject_support"] = float(reject_support)
+            raise PolicyOptionError(f"option {key}: only for reasoner=rules, not {name}")
+        if not 0.0 <= float(value) <= 1.0:
+            raise PolicyOptionError(f"option {key}={value}: must be in [0, 1]")
+        opts[key] = float(value)
     if name == "hf":
         if not path:
             raise PolicyOptionError("reasoner=hf needs reasoner_path=DIR (a local causal LM)")
