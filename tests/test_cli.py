@@ -25,8 +25,8 @@ def _commands() -> list[tuple[str, ...]]:
     return out
 
 
-def test_there_are_twenty_three_commands():
-    assert len(_commands()) == 23, _commands()
+def test_there_are_twenty_five_commands():
+    assert len(_commands()) == 25, _commands()
 
 
 @pytest.mark.parametrize("command", _commands(), ids=" ".join)

@@ -19,9 +19,9 @@ Episode data sets (``vista_mani.envs.episodes``)::
 
 Offline pipelines (``vista_mani.offline``: model data -> training -> ``vista_mani/data/models/``)::
 
-    vista-mani data cooccurrence | data localizer | data semantic | data imagine
+    vista-mani data cooccurrence | data localizer | data semantic | data imagine | data verifier
     vista-mani train localizer | train semantic | train colors | train imagination | train paf | train ais | train reasoner
-    vista-mani train route-parser
+    vista-mani train route-parser | train verifier
 
 Results pages (``vista_mani.eval.pages``; they run their own evaluations, resumable)::
 
