@@ -32,7 +32,9 @@ The three stages change decisions, not only the text:
    the verifier decides instead: *accept* at ``verifier >= verifier_accept``, else *closer* while
    ``attempts < closer_limit``, then *reject* below ``verifier_reject``. Why it overrides the
    filter: on held-out train stops the filter's agreement was 0 as often at true stops as at
-   false ones, while the verifier sees the crop at full resolution.
+   false ones, while the verifier sees the crop at full resolution. ``verifier_reject`` 0.2 was
+   chosen over 0.1 on the 144 held-out train episodes of ``heldout --per-apartment 12 --episode
+   0 1`` (SR 66 + 62 vs 66 + 61 of 72 + 72).
 3. **Decision justification** chooses the candidate with the best score; Stop is chosen only here,
    and only with an *accept* verdict.
 
@@ -79,7 +81,7 @@ class RulesReasoner(Reasoner):
         memory_accept: float = 0.7,
         closer_limit: int = 2,
         verifier_accept: float = 0.5,
-        verifier_reject: float = 0.5,
+        verifier_reject: float = 0.2,
         explore_value: float = -2.0,
         confirmed_bonus: float = 2.0,
     ):
