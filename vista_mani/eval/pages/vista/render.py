@@ -255,7 +255,7 @@ def objectnav_lines(section: ObjectNavSection | None) -> list[str]:
 
 
 FRESH_HELDOUT = [
-    "**A fresh held-out train set** (2026-12-17, at 5b127f0, after the val rows; no agent "
+    "**A fresh held-out train set** (2026-12-17, agents at 014da81, after the val rows; no agent "
     "changed): the design choices above were checked on the first episode of each held-out "
     "(apartment, category) pair. On the *second* ones (`python -m vista_mani.offline.heldout "
     "--per-apartment 12 --episode 1`, 72 episodes no choice was made on; `runs/h14/v72b_head`, "
