@@ -10,69 +10,24 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from tiny_clip import VISION, save_tiny_clip, text_config, tokenizer
 
 from vista_mani.agents.localizers import LocalizerError, hf_util, make_localizer
-
-BOS, EOS = "<|startoftext|>", "<|endoftext|>"
-
-
-def _tokenizer():
-    """CLIP's BPE tokenizer over byte-level characters, no merges: one token per character."""
-    from tokenizers import pre_tokenizers
-    from transformers import CLIPTokenizer
-
-    chars = sorted(pre_tokenizers.ByteLevel.alphabet())
-    vocab = {c: i for i, c in enumerate(chars)}
-    vocab.update({c + "</w>": len(chars) + i for i, c in enumerate(chars)})
-    vocab[BOS] = len(vocab)
-    vocab[EOS] = len(vocab)  # the highest id: OWL-ViT pools at argmax(input_ids)
-    return CLIPTokenizer(vocab=vocab, merges=[]), vocab
-
-
-def _text_config(vocab: dict, max_len: int) -> dict:
-    return dict(
-        vocab_size=len(vocab),
-        hidden_size=32,
-        intermediate_size=64,
-        num_hidden_layers=2,
-        num_attention_heads=2,
-        max_position_embeddings=max_len,
-        bos_token_id=vocab[BOS],
-        eos_token_id=vocab[EOS],
-        pad_token_id=vocab[EOS],
-    )
-
-
-_VISION = dict(
-    hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2, patch_size=8
-)
 
 
 @pytest.fixture(scope="module")
 def clip_dir(tmp_path_factory):
-    from transformers import CLIPConfig, CLIPModel
-
-    tok, vocab = _tokenizer()
-    cfg = CLIPConfig(
-        text_config=_text_config(vocab, 77),
-        vision_config=dict(_VISION, image_size=32),
-        projection_dim=16,
-    )
-    torch.manual_seed(0)
-    d = tmp_path_factory.mktemp("clip")
-    CLIPModel(cfg).save_pretrained(d)
-    tok.save_pretrained(d)
-    return d
+    return save_tiny_clip(tmp_path_factory.mktemp("clip"))
 
 
 @pytest.fixture(scope="module")
 def owl_dir(tmp_path_factory):
     from transformers import OwlViTConfig, OwlViTForObjectDetection
 
-    tok, vocab = _tokenizer()
+    tok, vocab = tokenizer()
     cfg = OwlViTConfig(
-        text_config=_text_config(vocab, 16),  # OWL-ViT's real text length: prompts get truncated
-        vision_config=dict(_VISION, image_size=32),
+        text_config=text_config(vocab, 16),  # OWL-ViT's real text length: prompts get truncated
+        vision_config=dict(VISION, image_size=32),
         projection_dim=32,  # OWL-ViT's class head needs projection_dim == text hidden size
     )
     torch.manual_seed(0)

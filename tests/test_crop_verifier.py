@@ -70,18 +70,9 @@ def test_learned_verifier_loads_scores_and_names_its_errors(tiny_learned, tmp_pa
 
 
 def test_clip_verifier_runs_on_a_tiny_local_checkpoint(tmp_path):
-    from test_clip_localizers import _VISION, _text_config, _tokenizer
-    from transformers import CLIPConfig, CLIPModel
+    from tiny_clip import save_tiny_clip
 
-    tok, vocab = _tokenizer()
-    cfg = CLIPConfig(
-        text_config=_text_config(vocab, 77),
-        vision_config=dict(_VISION, image_size=32),
-        projection_dim=16,
-    )
-    torch.manual_seed(0)
-    CLIPModel(cfg).save_pretrained(tmp_path)
-    tok.save_pretrained(tmp_path)
+    save_tiny_clip(tmp_path)
     v = cv.make_verifier("clip", str(tmp_path))
     assert v.crop_config.size == 32
     rgb = np.random.default_rng(1).integers(0, 255, (64, 64, 3), dtype=np.uint8)
@@ -150,3 +141,60 @@ def test_a_doubting_verifier_keeps_the_agent_from_stopping(box_world, run_episod
     assert sure[0][-1] == STOP_ACTION and sure[1][-1] == "accept"
     assert doubt[1][:3] == ["closer", "closer", "reject"]
     assert STOP_ACTION not in doubt[0]  # the rejected goal was never stopped at
+
+
+def test_verifier_data_labels_each_category_component_from_the_ground_truth():
+    from vista_mani.offline.verifier_data import episode_ids, frame_samples
+
+    rgb = np.zeros((64, 64, 3), np.uint8)
+    cal = np.zeros((2, 64, 64), np.float32)
+    cal[0, 5:15, 5:15] = 0.9  # "Bowl" fires on a bowl: true
+    cal[1, 40:50, 40:50] = 0.9  # "Mug" fires on the table: false
+    cal[1, 5:15, 20:30] = 0.9  # "Mug" half on a mug: 20 % of its pixels, ambiguous, left out
+    seg = np.full((64, 64), "_", dtype=object)
+    seg[5:15, 5:15] = "Bowl"
+    seg[5:7, 20:30] = "Mug"
+    xs, ys, cs, ns = frame_samples(rgb, cal, seg, ("Bowl", "Mug"), cv.CropConfig(size=16))
+    assert ys == [True, False] and cs == [0, 1] and ns == [100, 100]
+    assert all(x.shape == (16, 16, 4) for x in xs)
+    train, held = episode_ids(False, 3, 2), episode_ids(True, 6, 3)
+    assert len(train) == 162 and len(held) == 36
+    assert {i[:9] for i in held} == {f"train_{k:03d}" for k in range(0, 60, 10)}
+    assert not {i[:9] for i in train} & {i[:9] for i in held}
+
+
+def test_verifier_trainer_writes_loadable_weights_and_a_card(tmp_path):
+    import json
+
+    from vista_mani.offline.verifier_train import TrainConfig, train
+
+    rng = np.random.default_rng(0)
+    for name in ("train", "held"):
+        (tmp_path / name).mkdir()
+        n = 40
+        np.savez_compressed(
+            tmp_path / name / "chunk_000.npz",
+            x=rng.integers(0, 255, (n, 48, 48, 4), dtype=np.uint8),
+            y=np.arange(n) % 3 != 0,
+            c=(np.arange(n) % 12).astype(np.int8),
+            pixels=rng.integers(10, 200, n).astype(np.int32),
+            episode=np.zeros(n, np.int32),
+        )
+    cfg = TrainConfig(
+        data=str(tmp_path / "train"),
+        heldout_data=str(tmp_path / "held"),
+        out=str(tmp_path / "v.pt"),
+        work=str(tmp_path / "work"),
+        steps=4,
+        batch=8,
+        warmup=1,
+        eval_every=2,
+        time_limit_min=0,
+    )
+    card = train(cfg, progress=False)
+    assert card["steps"] == 4 and len(card["history"]) == 2
+    assert json.loads((tmp_path / "v.json").read_text())["weights_bytes"] > 0
+    v = cv.make_verifier("learned", str(tmp_path / "v.pt"))
+    assert (
+        v.knows("Mug") and 0.0 <= v.score_crops(np.zeros((1, 48, 48, 4), np.uint8), "Mug")[0] <= 1
+    )

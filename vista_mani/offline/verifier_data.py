@@ -79,7 +79,7 @@ def run_episodes(ids: list[str], out: Path, chunk: int, cfg: CropConfig) -> None
 
     import vista_mani.envs  # noqa: F401
     from vista_mani.agents.api import TaskSpec
-    from vista_mani.agents.localizers.semantic import calibrate
+    from vista_mani.agents.localizers.base import category_words
     from vista_mani.agents.registry import make_policy
     from vista_mani.envs.episodes.io import load_split
     from vista_mani.envs.observation import policy_observation
@@ -88,6 +88,8 @@ def run_episodes(ids: list[str], out: Path, chunk: int, cfg: CropConfig) -> None
     from vista_mani.eval.run.loop import ACTION_NAMES
 
     eps = {e["id"]: e for e in load_split("train").episodes}
+    nouns = [category_words(c) for c in TARGET_CATEGORIES]
+    index = {epid: i for i, epid in enumerate(ids)}
     missing = [i for i in ids if i not in eps]
     if missing:
         raise SystemExit(f"vista-mani data verifier: unknown train episode ids {missing[:3]}")
@@ -127,27 +129,20 @@ def run_episodes(ids: list[str], out: Path, chunk: int, cfg: CropConfig) -> None
                 )
             )
             loc = pol.localizer
-            ids_k = [loc.classes.index(c) for c in TARGET_CATEGORIES]
             for t in range(int(u.preset.max_steps)):
                 flat = policy_observation(obs, 0)
                 seg = np.asarray(flat.pop("segmentation")).reshape(flat["rgb"].shape[:2] + (-1,))
                 action = pol.act(flat)
                 if t % FRAME_EVERY == 0:
                     rgb = loc._rgb(flat)
-                    probs = loc.class_maps(rgb, ids_k)
-                    cal = np.stack(
-                        [
-                            calibrate(probs[k], loc.class_thresholds.get(c, 0.5))
-                            for k, c in enumerate(TARGET_CATEGORIES)
-                        ]
-                    )
+                    cal = loc.relevance_many(flat, nouns)  # calibrated, one pass
                     segcat = cat_of[np.clip(seg[..., 0], 0, len(cat_of) - 1)]
                     xs, ys, cs, ns = frame_samples(rgb, cal, segcat, TARGET_CATEGORIES, cfg)
                     X += xs
                     Y += ys
                     C += cs
                     N += ns
-                    E += [ids.index(epid)] * len(xs)
+                    E += [index[epid]] * len(xs)
                 obs, _, term, trunc, info = env.step(action)
                 if term or trunc:
                     break

@@ -28,6 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from vista_mani.agents.vista.models import crop_verifier as cv
+from vista_mani.offline.paf_verification import auc
 from vista_mani.offline.train_loop import TrainLoop, start_run
 from vista_mani.offline.verifier_data import load
 
@@ -53,18 +54,6 @@ class TrainConfig:
     threads: int = 1
     jitter: float = 0.1
     stop_pixels: int = 20
-
-
-def auc(scores: np.ndarray, labels: np.ndarray) -> float:
-    """P(true > false) + P(tie) / 2 (nan when a side is empty)."""
-    from scipy.stats import rankdata
-
-    labels = np.asarray(labels, bool)
-    n1, n0 = int(labels.sum()), int((~labels).sum())
-    if n1 == 0 or n0 == 0:
-        return float("nan")
-    r = rankdata(scores)
-    return float((r[labels].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
 
 
 def predict(
@@ -93,9 +82,9 @@ def measure(model, held: dict, stop_pixels: int) -> dict:
         for t in (0.1, 0.2, 0.3, 0.5, 0.7)
     }
     return {
-        "auc_all": auc(p, y),
-        "auc_stop_like": auc(p[big], y[big]),
-        "pixels_auc_stop_like": auc(held["pixels"][big], y[big]),
+        "auc_all": auc(p[y], p[~y]),
+        "auc_stop_like": auc(p[big & y], p[big & ~y]),
+        "pixels_auc_stop_like": auc(held["pixels"][big & y], held["pixels"][big & ~y]),
         "n_all": int(len(y)),
         "n_stop_like": {"true": int((big & y).sum()), "false": int((big & ~y).sum())},
         "kept_at_threshold": keep,
@@ -140,15 +129,15 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
                 break
     fields = loop.finish()
     m = measure(model, held, cfg.stop_pixels)
-    out = Path(cfg.out)
+    out, train_hash = Path(cfg.out), file_hash(cfg.data)
     card = {
         "model": "crop verifier (VISTA stage 2's close look), "
         "vista_mani.agents.vista.models.crop_verifier",
         "weights": str(out),
         "train_config": asdict(cfg),
         "data": {
-            "manifest_hash": file_hash(cfg.data),
-            "train": {"folder": cfg.data, "sha256_16": file_hash(cfg.data), "n": int(len(y))},
+            "manifest_hash": train_hash,
+            "train": {"folder": cfg.data, "sha256_16": train_hash, "n": int(len(y))},
             "heldout": {
                 "folder": cfg.heldout_data,
                 "sha256_16": file_hash(cfg.heldout_data),
