@@ -198,3 +198,18 @@ def test_verifier_trainer_writes_loadable_weights_and_a_card(tmp_path):
     assert (
         v.knows("Mug") and 0.0 <= v.score_crops(np.zeros((1, 48, 48, 4), np.uint8), "Mug")[0] <= 1
     )
+
+
+def test_background_recolouring_keeps_the_object_and_changes_its_surroundings():
+    from vista_mani.offline.verifier_train import recolour_background
+
+    rng = np.random.default_rng(0)
+    x = rng.integers(30, 220, (6, 16, 16, 4), dtype=np.uint8)
+    x[..., 3] = 0
+    x[:, 4:10, 4:10, 3] = 255  # the detection's mask
+    assert recolour_background(x, rng, 0.0) is x  # off: no copy, no random draws
+    y = recolour_background(x, np.random.default_rng(1), 1.0)
+    obj = x[..., 3] > 0
+    assert np.array_equal(y[obj], x[obj]) and np.array_equal(y[..., 3], x[..., 3])
+    assert all((y[k][~obj[k]] != x[k][~obj[k]]).mean() > 0.5 for k in range(len(x)))
+    assert np.array_equal(y, recolour_background(x, np.random.default_rng(1), 1.0))

@@ -13,11 +13,17 @@ to make choices, or a larger one (``--episode 0 1 2``).
 ``vista-mani eval --split train --episode-ids ...``); with ``--pasture SPLIT`` the first
 ``--per-apartment`` episodes of each held-out apartment in ``train_<SPLIT>`` of
 ``VistaLangObjectNav-v1`` (the held-out Pasture episodes the description checks were chosen on).
+``--repaint FILE`` writes the chosen ObjectNav episodes instead, moved to the ``repaint`` variant of
+their apartments (:mod:`vista_mani.envs.scenes.repaint`: unseen colours around the same targets, the
+train-side proxy for val's unseen palettes) as an episodes file for
+``vista-mani eval --episodes-file FILE``; ids get the suffix ``~repaint``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 
 from vista_mani.envs.episodes.io import load_split
 
@@ -59,6 +65,21 @@ def heldout_objectnav_ids(
     return out
 
 
+def repainted_episodes(ids: list[str]) -> list[dict]:
+    """The train ObjectNav episodes ``ids`` in the ``repaint`` variant of their apartments: the
+    same starts, targets and shortest paths (repainting moves nothing)."""
+    from vista_mani.envs.scenes.variants import variant_id
+
+    eps = {e["id"]: e for e in load_split("train").episodes}
+    missing = [i for i in ids if i not in eps]
+    if missing:
+        raise ValueError(f"not train ObjectNav episode ids: {missing[:3]}")
+    return [
+        eps[i] | {"id": f"{i}~repaint", "scene": variant_id(eps[i]["scene"], "repaint")}
+        for i in ids
+    ]
+
+
 def heldout_pasture_ids(
     split: str, per_apartment: int = 4, every: int = HOLDOUT_EVERY
 ) -> list[str]:
@@ -84,6 +105,11 @@ def main(argv: list[str] | None = None) -> int:
         default=[0],
         help="ObjectNav: which episode(s) of each (apartment, category) pair (default 0, the first)",
     )
+    p.add_argument(
+        "--repaint",
+        metavar="FILE",
+        help="write the ObjectNav episodes, repainted, as an episodes file (.jsonl)",
+    )
     args = p.parse_args(argv)
     try:
         if args.pasture:
@@ -91,8 +117,15 @@ def main(argv: list[str] | None = None) -> int:
         else:
             per = args.per_apartment or 8
             ids = [i for k in args.episode for i in heldout_objectnav_ids(per, episode=k)]
+        if args.repaint and args.pasture:
+            raise ValueError("--repaint: ObjectNav only (not with --pasture)")
     except ValueError as e:
         p.error(str(e))
+    if args.repaint:
+        lines = [json.dumps(e) for e in repainted_episodes(ids)]
+        Path(args.repaint).write_text("\n".join(lines) + "\n")
+        print(f"wrote {args.repaint}: {len(lines)} repainted held-out train episodes")
+        return 0
     print(" ".join(ids))
     return 0
 

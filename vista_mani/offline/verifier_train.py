@@ -7,7 +7,11 @@ hashes, training history, the held-out measurements). Data: ``vista-mani data ve
 
 Training: BCE with the positives down-weighted to the negatives' total (false alarms are the rarer,
 costlier class), AdamW with the shared warm-up + cosine schedule (:class:`.train_loop.TrainLoop`),
-horizontal flips and a per-channel gain/offset jitter of the RGB. Selection on TRAIN only: every
+horizontal flips, a per-channel gain/offset jitter of the RGB, and in a ``recolour`` share of the
+crops a random colour transform of everything outside the detection (:func:`recolour_background`:
+val/test apartments have unseen palettes around the same target palettes). The share is chosen on
+train only, by cross-style runs (``--unseen-styles``: train styles left out of training, measured
+apart), whose cards ``--selection-cards`` copies into the shipped card. Selection on TRAIN only: every
 ``eval_every`` steps the AUC on the held-out apartments' crops of *stop-like* detections (>=
 ``stop_pixels`` pixels, the size of a close look) drives early stopping and picks the shipped step.
 Printed at the end: that AUC and the localizer's own (its mean class probability has no place here:
@@ -54,6 +58,9 @@ class TrainConfig:
     threads: int = 1
     jitter: float = 0.1
     stop_pixels: int = 20
+    recolour: float = 0.5
+    unseen_styles: tuple[str, ...] = ()
+    selection_cards: tuple[str, ...] = ()
 
 
 def predict(
@@ -91,6 +98,63 @@ def measure(model, held: dict, stop_pixels: int) -> dict:
     }
 
 
+def recolour_background(x: np.ndarray, rng: np.random.Generator, share: float) -> np.ndarray:
+    """Unseen-palette augmentation of (N, S, S, 4) uint8 crops (a new array).
+
+    Val and test apartments keep the targets' category palettes but furnish and paint their
+    surroundings in colours no train style uses (:mod:`vista_mani.envs.scenes.styles`). So in a
+    ``share`` of the crops every pixel outside the detection's mask (channel 3) gets one random
+    colour transform: a permuted, gained channel mix plus an offset. The object keeps its colours.
+    """
+    if share <= 0:
+        return x
+    out = x.copy()
+    for k in np.flatnonzero(rng.random(len(x)) < share):
+        mix = np.eye(3)[rng.permutation(3)] * rng.uniform(0.6, 1.4, (3, 1))
+        mix = mix + rng.normal(0.0, 0.15, (3, 3))
+        bg = out[k, ..., 3] == 0
+        rgb = out[k, ..., :3][bg].astype(np.float32) @ mix.T.astype(np.float32)
+        out[k, ..., :3][bg] = np.clip(rgb + rng.uniform(-40, 40, 3), 0, 255).astype(np.uint8)
+    return out
+
+
+def split_styles(data: dict, folder: str, styles: tuple[str, ...]) -> tuple[dict, dict]:
+    """(crops of apartments in other styles, crops of apartments in ``styles``): a cross-style
+    check on train apartments, the proxy for val's unseen palettes."""
+    from vista_mani.envs.scenes.catalog import get_scene
+
+    names = json.loads((Path(folder) / "manifest.json").read_text())["episodes"]
+    style = {}
+    for n in names:
+        apt = n[: len("train_000")]
+        if apt not in style:
+            style[apt] = get_scene(apt).style
+    inside = np.array([style[names[e][: len("train_000")]] in styles for e in data["episode"]])
+    pick = lambda m: {k: v[m] for k, v in data.items()}  # noqa: E731
+    return pick(~inside), pick(inside)
+
+
+def selection_entry(path: str) -> dict:
+    """What a cross-style run (``--unseen-styles``) says of its ``recolour`` share, for the shipped
+    card: the share is chosen on these train-only numbers."""
+    try:
+        card = json.loads(Path(path).read_text())
+        u = card["metrics_unseen_styles"]
+    except (OSError, ValueError, KeyError) as e:
+        raise ValueError(f"{path}: not a cross-style verifier card ({e!r})") from e
+    keep = u["kept_at_threshold"]["0.2"]
+    return {
+        "card": str(path),
+        "recolour": card["train_config"].get("recolour", 0.0),
+        "unseen_styles": u["styles"],
+        "auc_stop_like": u["auc_stop_like"],
+        "auc_all": u["auc_all"],
+        "true_kept_0.2": keep["true_kept"],
+        "false_kept_0.2": keep["false_kept"],
+        "heldout_auc_stop_like": card["metrics_heldout"]["auc_stop_like"],
+    }
+
+
 def file_hash(folder: str) -> str:
     h = hashlib.sha256()
     for f in sorted(Path(folder).glob("chunk_*.npz")):
@@ -103,6 +167,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
 
     rng, work = start_run(cfg)
     data, held = load(cfg.data), load(cfg.heldout_data)
+    unseen = None
+    if cfg.unseen_styles:
+        data, unseen = split_styles(data, cfg.data, tuple(cfg.unseen_styles))
     model = cv.CropVerifierNet(cv.NetConfig(classes=tuple(TARGET_CATEGORIES)))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     loop = TrainLoop(cfg, work, model, opt, rng, higher_is_better=True)
@@ -112,7 +179,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     while loop.running:
         loop.set_lr()
         i = rng.integers(0, len(y), cfg.batch)
-        x = cv.to_input(data["x"][i])
+        x = cv.to_input(recolour_background(data["x"][i], rng, cfg.recolour))
         if rng.random() < 0.5:
             x = x.flip(3)
         g = torch.from_numpy(rng.normal(0, cfg.jitter, (len(i), 3, 2))).float()
@@ -148,6 +215,12 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
         **fields,
         "metrics_heldout": m,
     }
+    if cfg.selection_cards:
+        card["recolour_selection"] = [selection_entry(c) for c in cfg.selection_cards]
+    if unseen is not None:
+        card["metrics_unseen_styles"] = {"styles": list(cfg.unseen_styles)} | measure(
+            model, unseen, cfg.stop_pixels
+        )
     cv.save_weights(model, cv.CropConfig(), out, card)
     card["weights_bytes"] = out.stat().st_size
     out.with_suffix(".json").write_text(json.dumps(card, indent=1))
@@ -161,6 +234,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     for name in ("steps", "seed", "eval_every", "stop_at", "threads"):
         p.add_argument("--" + name.replace("_", "-"), type=int, default=getattr(d, name))
     p.add_argument("--time-limit-min", type=float, default=d.time_limit_min)
+    p.add_argument(
+        "--recolour",
+        type=float,
+        default=d.recolour,
+        help="share of crops whose background is recoloured",
+    )
+    p.add_argument(
+        "--unseen-styles",
+        nargs="*",
+        default=list(d.unseen_styles),
+        help="train styles left out of training and measured apart (cross-style check)",
+    )
+    p.add_argument(
+        "--selection-cards",
+        nargs="*",
+        default=[],
+        help="cross-style cards whose numbers chose --recolour (copied into the card)",
+    )
     p.add_argument("--resume", action="store_true", help="continue <work>/checkpoint.pt")
 
 
@@ -170,12 +261,14 @@ def cli(args: argparse.Namespace) -> int:
         **{
             k: getattr(args, k)
             for k in ("data", "heldout_data", "out", "work", "steps", "seed", "eval_every")
-            + ("stop_at", "threads", "time_limit_min")
+            + ("stop_at", "threads", "time_limit_min", "recolour")
         },
+        unseen_styles=tuple(args.unseen_styles),
+        selection_cards=tuple(args.selection_cards),
     )
     try:
         card = train(cfg, resume=args.resume)
-    except FileNotFoundError as e:
+    except (FileNotFoundError, ValueError) as e:
         print(f"vista-mani train verifier: {e}", file=sys.stderr)
         return 2
     m = card["metrics_heldout"]
@@ -183,4 +276,9 @@ def cli(args: argparse.Namespace) -> int:
         f"wrote {cfg.out}: held-out AUC {m['auc_all']:.3f} (all), {m['auc_stop_like']:.3f} "
         f"(stop-like; pixel count alone {m['pixels_auc_stop_like']:.3f})"
     )
+    if "metrics_unseen_styles" in card:
+        u = card["metrics_unseen_styles"]
+        print(
+            f"unseen styles {u['styles']}: AUC {u['auc_all']:.3f} (all), {u['auc_stop_like']:.3f} (stop-like)"
+        )
     return 0

@@ -20,7 +20,10 @@ Variants (:data:`VARIANTS`):
   ``hidden`` variant of the scene: on its top when it has one below 1.2 m, else on the floor beside it
   (``attributes["placement"]``: ``"on table_01"`` / ``"beside chair_00"``), or on another top within
   reach of it (``"near shelf_00"``). A target with no such spot stays at its base place, without a
-  placement, and both hidden splits leave it out.
+  placement, and both hidden splits leave it out;
+* ``repaint``: the same apartment with every surrounding colour changed, targets untouched
+  (:mod:`.repaint`): a development proxy on train apartments for val's unseen palettes; no language
+  split uses it.
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ VARIANTS: tuple[str, ...] = (
     "spatial_distractors",
     "hidden",
     "hidden_control",
+    "repaint",
 )
 UNDER_TYPES: tuple[str, ...] = ("table", "desk", "chair")
 INSIDE_TYPES: tuple[str, ...] = ("shelf", "tv_stand")
@@ -299,6 +303,10 @@ def variant_scene(scene_id: str) -> SceneSpec:
     base, variant = split_variant_id(scene_id)
     if variant is None:
         return generate_scene(base)
+    if variant == "repaint":
+        from vista_mani.envs.scenes.repaint import repaint
+
+        return repaint(generate_scene(base), scene_id)
     if variant == "hidden":
         # a target none of whose hiding places can be seen from the navigable area stays in plain view
         keep: frozenset[str] = frozenset()

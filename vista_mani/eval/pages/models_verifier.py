@@ -45,4 +45,45 @@ def verifier_section(card: dict) -> list[str]:
                 [t, format_number(100 * k["true_kept"], 1), format_number(100 * k["false_kept"], 1)]
             )
         )
+    return [*lines, "", *selection_lines(card)]
+
+
+def selection_lines(card: dict) -> list[str]:
+    """The cross-style runs that chose the background-recolouring share (card
+    ``recolour_selection``), one table row each."""
+    sel = card.get("recolour_selection") or []
+    if not sel:
+        return []
+    styles = ", ".join(sel[0]["unseen_styles"])
+    chosen = card.get("train_config", {}).get("recolour", 0.0)
+    lines = [
+        f"Background recolouring (shipped share {chosen}): val and test apartments keep the target "
+        "categories' palettes but change every colour around them, so a share of the training crops "
+        "get a random colour transform outside the detection. The share was chosen on train only: "
+        f"verifiers trained without the apartments of the train styles {styles} and measured on "
+        "theirs (the proxy for unseen palettes; `vista-mani train verifier --unseen-styles ... "
+        "--recolour R`):",
+        "",
+        *table_header(
+            [
+                "recolour share",
+                "unseen-style AUC (stop-like)",
+                "true kept at 0.2 %",
+                "false kept at 0.2 %",
+                "held-out apartments AUC (stop-like)",
+            ]
+        ),
+    ]
+    for e in sorted(sel, key=lambda e: e["recolour"]):
+        lines.append(
+            table_row(
+                [
+                    str(e["recolour"]),
+                    format_number(e["auc_stop_like"], 3),
+                    format_number(100 * e["true_kept_0.2"], 1),
+                    format_number(100 * e["false_kept_0.2"], 1),
+                    format_number(e["heldout_auc_stop_like"], 3),
+                ]
+            )
+        )
     return [*lines, ""]
