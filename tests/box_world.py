@@ -139,9 +139,10 @@ PRESET = {
 }
 
 
-def task(seed: int = 7, episode_id: str = "ep") -> TaskSpec:
-    """An ObjectNav episode looking for a mug, with the CoW preset."""
-    return TaskSpec("objectnav", "Mug", None, PRESET, episode_id, seed=seed)
+def task(seed: int = 7, episode_id: str = "ep", max_steps: int = 250) -> TaskSpec:
+    """An ObjectNav episode looking for a mug, with the CoW preset (``max_steps``: its budget)."""
+    preset = {**PRESET, "max_steps": max_steps}
+    return TaskSpec("objectnav", "Mug", None, preset, episode_id, seed=seed)
 
 
 def gt_obs(world: BoxWorld, x: float, y: float, yaw: float, horizon: float) -> dict:
@@ -156,7 +157,7 @@ def run_episode(
     policy, world: BoxWorld, start=(0.0, 0.0, 0.0), max_steps: int = 150, seed: int = 7
 ) -> tuple[list[int], Pose2D, float]:
     """Play ``policy`` in ``world`` with the env's motion rules; returns (actions, final pose, horizon)."""
-    policy.reset(task(seed))
+    policy.reset(task(seed, max_steps=max_steps))  # the policy knows the budget, as in the env
     pose, horizon = Pose2D(*start), 0.0
     lo, hi = HORIZON_LIMITS_DEG
     actions = []

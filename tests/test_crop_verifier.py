@@ -126,8 +126,8 @@ def test_a_doubting_verifier_keeps_the_agent_from_stopping(box_world, run_episod
     paf.save_weights(tmp_path / "p.pt", paf.PerceptualAlignmentFilter(), 0.5, {})
     models = {"paf_weights": str(tmp_path / "p.pt"), "imagination_path": str(tmp_path / "d.pt")}
     runs = {}
-    for p_goal in (0.9, 0.05):
-        pol = VistaPolicy(**models, verifier="none")
+    for p_goal, last_resort in ((0.9, False), (0.05, False), (0.05, True)):
+        pol = VistaPolicy(**models, verifier="none", last_resort=last_resort)
         pol.verifier = _FixedVerifier(p_goal)
         pol.localizer.text.relevance = lambda obs: obs["test_mask"].astype(np.float32)
         pol.alignment.paf = _FixedFilter(1.0)  # the filter agrees fully: only the verifier doubts
@@ -136,11 +136,15 @@ def test_a_doubting_verifier_keeps_the_agent_from_stopping(box_world, run_episod
         )
         actions, _, _ = run_episode(pol, world, max_steps=120)
         stops = [d for r in pol.episode_trace() for d in r["decisions"] if d["decision"] == "stop"]
-        runs[p_goal] = (actions, [d["verdicts"]["STOP"] for d in stops])
-    sure, doubt = runs[0.9], runs[0.05]
-    assert sure[0][-1] == STOP_ACTION and sure[1][-1] == "accept"
-    assert doubt[1][:3] == ["closer", "closer", "reject"]
+        runs[p_goal, last_resort] = (actions, [d["choice"] for d in stops], stops)
+    sure, doubt, late = runs[0.9, False], runs[0.05, False], runs[0.05, True]
+    assert sure[0][-1] == STOP_ACTION and sure[2][-1]["verdicts"]["STOP"] == "accept"
+    assert [d["verdicts"]["STOP"] for d in doubt[2][:3]] == ["closer", "closer", "reject"]
     assert STOP_ACTION not in doubt[0]  # the rejected goal was never stopped at
+    # with the last resort the same doubt ends in a Stop there, once the budget is nearly spent
+    assert late[0][: len(late[0]) - 40] == doubt[0][: len(late[0]) - 40]
+    assert late[0][-1] == STOP_ACTION and late[1][-1].endswith("STOP (last resort)")
+    assert 120 - 40 < len(late[0]) <= 120
 
 
 def test_verifier_data_labels_each_category_component_from_the_ground_truth():
@@ -213,3 +217,35 @@ def test_background_recolouring_keeps_the_object_and_changes_its_surroundings():
     assert np.array_equal(y[obj], x[obj]) and np.array_equal(y[..., 3], x[..., 3])
     assert all((y[k][~obj[k]] != x[k][~obj[k]]).mean() > 0.5 for k in range(len(x)))
     assert np.array_equal(y, recolour_background(x, np.random.default_rng(1), 1.0))
+
+
+def test_the_recolouring_choice_is_copied_into_the_card_and_rendered(tmp_path):
+    import json
+
+    from vista_mani.eval.pages.models import verifier_selection_commands
+    from vista_mani.eval.pages.models_verifier import selection_lines
+    from vista_mani.offline.verifier_train import selection_entry
+
+    keep = {"0.2": {"true_kept": 0.9, "false_kept": 0.4}}
+    check = {
+        "train_config": {"recolour": 0.5},
+        "metrics_heldout": {"auc_stop_like": 0.93},
+        "metrics_unseen_styles": {
+            "styles": ["coastal"],
+            "auc_stop_like": 0.9,
+            "auc_all": 0.89,
+            "kept_at_threshold": keep,
+        },
+    }
+    (tmp_path / "c.json").write_text(json.dumps(check))
+    (tmp_path / "plain.json").write_text(json.dumps({"train_config": {}}))
+    entry = selection_entry(str(tmp_path / "c.json"))
+    assert entry["recolour"] == 0.5 and entry["auc_stop_like"] == 0.9
+    with pytest.raises(ValueError, match="plain.json: not a cross-style"):
+        selection_entry(str(tmp_path / "plain.json"))
+    card = {"train_config": {"recolour": 0.5, "steps": 9, "threads": 1}}
+    assert selection_lines(card) == [] and verifier_selection_commands(card) == []
+    card["recolour_selection"] = [entry]
+    assert any("| 0.5 | 0.900 | 90.0 | 40.0 | 0.930 |" in line for line in selection_lines(card))
+    (cmd,) = verifier_selection_commands(card)
+    assert "--recolour 0.5 --unseen-styles coastal" in cmd and "--steps 9" in cmd

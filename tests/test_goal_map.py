@@ -267,3 +267,32 @@ def test_a_rejected_instance_is_not_approached_again(mask_localizer, box_world, 
     assert all(target != rid for _, _, target, _ in after)
     assert all(st.get(rid) == "rejected" for _, _, _, st in after)
     assert all(mode != "exploit" for _, mode, _, _ in after)
+
+
+def test_the_last_resort_restores_the_most_doubtful_rejection_only_when_the_budget_ends(room):
+    from vista_mani.agents.vista.last_resort import LastResort
+
+    g = GoalMap()
+    _frame(g, room, -1.0, 0.0, 0.0)
+    _frame(g, room, -1.25, 0.0, 0.0, step=1)
+    (inst,) = g.targets()
+    g.reject(inst.id)
+    lr = LastResort()
+    lr.reset(250)
+    here = Pose2D(-1.0, 0.0, 0.0)
+    assert lr.due(200, g, here) is None  # nothing noted as rejected by stage 2
+    lr.note_reject(inst.id, 0.15)
+    back = lr.steps_back(g, inst.id, here)
+    assert 16 < back < 40
+    assert lr.due(int(250 - back) - 1, g, here) is None  # the search may still find the goal
+    assert lr.due(int(250 - back) + 1, g, here) == inst.id == lr.active
+    assert [i.id for i in g.targets()] == [inst.id]  # back as a confirmed instance
+    assert lr.due(249, g, here) is None  # once per episode
+    _frame(g, room, -1.0, 0.0, 0.0, step=2)  # the update that rebuilds its region
+    off = LastResort(enabled=False)
+    off.reset(250)
+    g.reject(inst.id)
+    off.note_reject(inst.id, 0.15)
+    assert off.due(249, g, here) is None and g.targets() == []
+    with pytest.raises(KeyError):
+        g.restore(inst.id + 7)

@@ -6,9 +6,8 @@ permanent target, and a Stop on one frame's pixels ends the episode at a false a
 adds up and wears off, a detection becomes a target only when it is seen again in 3-D, and a target
 is only stopped at after a close look at it (:meth:`GoalMap.verify`).
 
-Grid: ``cell_size`` 0.1 m (several pixels wide even at 4 m, so "seen, and nothing detected" rests
-on more than one pixel), in the start frame with the geometry of
-:class:`~vista_mani.agents.nav.mapping.OccupancyMap` (``size_m`` square, row = y, col = x).
+Grid: ``cell_size`` 0.1 m (several pixels wide even at 4 m: "seen, nothing detected" rests on more
+than one pixel), in the start frame, as :class:`~.mapping.OccupancyMap` (row = y, col = x).
 
 Per frame (:meth:`GoalMap.update`):
 
@@ -46,8 +45,8 @@ instance and the agent never goes for it again. The one way back ("much stronger
 when it was rejected"): ``resurrect_frames`` *close views* of it (>= ``verify_min_pixels`` within
 ``stop_distance``, what it failed to show when rejected) from ``resurrect_viewpoints`` viewpoints,
 at most ``max_resurrections`` times; it returns as a candidate for the usual rule (its frames and
-viewpoints still count). A true goal whose approach views were occluded can still be stopped at
-when the agent passes close by later; a lookalike seen from afar, however often, cannot return.
+viewpoints still count). A true goal whose approach views were occluded can be stopped at when the
+agent passes close by later; a lookalike seen from afar cannot (but an agent may :meth:`restore`).
 """
 
 from __future__ import annotations
@@ -437,13 +436,15 @@ class GoalMap:
                 and inst.close_views_since_reject >= cfg.resurrect_frames
                 and len(inst.viewpoints_since_reject) >= cfg.resurrect_viewpoints
             ):
-                mask = self._rejected_owner == rid
-                self._rejected_owner[mask] = 0
-                self._owner[mask] = rid  # so the next match keeps its id
-                del self._rejected[rid]
-                inst.state, inst.verify_attempts = CANDIDATE, 0
+                self.restore(rid, CANDIDATE)
                 inst.resurrections += 1
-                self._instances[rid] = inst
+
+    def restore(self, instance_id: int, state: str = CONFIRMED) -> None:
+        """Bring a rejected instance back as ``state`` (a resurrection, or an agent's last resort)."""
+        inst = self._instances[instance_id] = self._rejected.pop(instance_id)  # KeyError: none
+        self._owner[self._rejected_owner == instance_id] = instance_id  # the next match keeps it
+        self._rejected_owner[self._rejected_owner == instance_id] = 0
+        inst.state, inst.verify_attempts = state, 0
 
     def _distinct(self, vp: tuple[float, ...], seen: list[tuple[float, ...]]) -> bool:
         cfg = self.config

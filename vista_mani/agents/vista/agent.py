@@ -58,6 +58,8 @@ from vista_mani.agents.vista.components import (
     build_verifier,
 )
 from vista_mani.agents.vista.immediate import furniture_points, searched_furniture
+from vista_mani.agents.vista.last_resort import LastResort
+from vista_mani.agents.vista.overlay import overlay_panels
 from vista_mani.agents.vista.perception import (
     ImagineAndAlign,
     StageTimer,
@@ -105,7 +107,8 @@ class VistaPolicy(CowPolicy):
     ``fp32``; default int8 for the shipped filter, fp32 with ``paf_weights``), ``reject_support``
     (the ``rules`` reasoner's stage-2 rejection level: filter support below it rejects),
     ``verifier`` (stage 2's crop verifier: ``learned``, ``clip`` with ``verifier_path=DIR``, or
-    ``none``) with ``verifier_accept`` / ``verifier_reject`` (its p(goal) levels), ``threshold`` (the localizer's evidence threshold, default: its calibrated one),
+    ``none``) with ``verifier_accept`` / ``verifier_reject`` (its p(goal) levels), ``last_resort``
+    (:mod:`.last_resort`), ``threshold`` (the localizer's evidence threshold, default: calibrated),
     ``commonsense`` (ESC-style evidence as a reasoner cue and the immediate goal's landmarks),
     ``seed``; R2R: ``route`` and ``parser`` as in ``cow``.
     """
@@ -134,6 +137,7 @@ class VistaPolicy(CowPolicy):
         verifier_path: str | None = None,
         verifier_accept: float | None = None,
         verifier_reject: float | None = None,
+        last_resort: bool = True,
         threshold: float | None = None,
         commonsense: bool = True,
         seed: int = 0,
@@ -182,6 +186,7 @@ class VistaPolicy(CowPolicy):
             verifier_reject=verifier_reject,
         )
         self.verifier = build_verifier(verifier, verifier_path)
+        self.last_resort = LastResort(bool(last_resort))
         self.captioner = TemplateCaptioner(localizer=self.localizer.text)
         self.alignment: ImagineAndAlign | None = None
         self.memory: AlignmentMemory | None = None
@@ -217,6 +222,7 @@ class VistaPolicy(CowPolicy):
         if self.commonsense_cue is not None:
             self.commonsense_cue.reset(self.goal, task)
         self.ais.reset()
+        self.last_resort.reset(task.max_steps)
         if self.alignment is not None:
             self.alignment.reset()
         if self.memory is not None:
@@ -246,24 +252,9 @@ class VistaPolicy(CowPolicy):
 
     def video_overlay(self) -> tuple[list[tuple[str, np.ndarray]], list[str]]:
         """The last decision's images (I_SD, I_inpaint, A_t) and text for ``--video``."""
-        blank = np.zeros((32, 32, 3), np.uint8)  # before the first step: same layout, empty panels
-        imagined = self.alignment.imagined if self.alignment is not None else None
-        inpainted = self.alignment.inpainted if self.alignment is not None else None
-        panels: list[tuple[str, np.ndarray]] = [
-            ("I_SD", imagined if imagined is not None else blank),
-            ("I_inpaint", inpainted if inpainted is not None else blank),
-            ("A_t", self._attention if self._attention is not None else blank),
-        ]
-        r = self._trace[-1] if self._trace else {}
-        lines = [
-            f"mode {r.get('mode')} u={r.get('u')} s={r.get('s')} | {r.get('agent_mode')}",
-            f"caption: {self.caption}" if self.caption else "caption: -",
-            self._attention_text,
-        ]
-        if r.get("reasoning"):
-            lines += [ln for ln in r["reasoning"].splitlines()]
-        lines = (lines + [""] * 7)[:7]  # a fixed layout, so every video frame has one size
-        return panels, lines
+        return overlay_panels(
+            self.alignment, self._attention, self._attention_text, self.caption, self._trace
+        )
 
     def act(self, observation: dict) -> int:
         t0 = time.perf_counter()
@@ -456,6 +447,9 @@ class VistaPolicy(CowPolicy):
         )
         closer = Candidate(CLOSER, "look again from closer or from another viewpoint", (), "closer")
         out = self._call(self._input("stop", [stop, closer], f"step {self.t}"))
+        if inst.id == self.last_resort.active:  # the budget ends: Stop here rather than time out
+            out = replace(out, choice=STOP, verdicts={STOP: "accept"})
+            self._decisions[-1].update(choice="STOP (last resort)", verdicts=out.verdicts)
         turns = self._aligned.get(inst.id, 0)
         face = self._face(inst, pose, horizon) if self.use_cot and turns < ALIGN_TURNS else None
         if face is not None and out.verdicts.get(STOP) != "reject":
@@ -468,6 +462,7 @@ class VistaPolicy(CowPolicy):
             return STOP_ACTION
         if out.verdicts.get(STOP) == "reject":
             self.goal_map.reject(inst.id)
+            self.last_resort.note_reject(inst.id, verifier)
             self._drop_target()
         else:
             self._closer[inst.id] = attempts + 1
@@ -477,6 +472,9 @@ class VistaPolicy(CowPolicy):
 
     def _choose_target(self, pose: Pose2D) -> GoalInstance | None:
         """Stage 3 of an *approach* decision: an instance to go for, or None (keep exploring)."""
+        late = self.last_resort.due(self.t, self.goal_map, pose)  # restores a rejected instance
+        if late is not None:
+            self._suspended_until.pop(late, None)  # a restored instance is not set aside
         pool = [i for i in self.goal_map.targets(pose) if self._active(i)]
         if self.config.approach_candidates:
             pool += [i for i in self.goal_map.candidates(pose) if self._active(i)]
@@ -490,6 +488,8 @@ class VistaPolicy(CowPolicy):
         if not (fresh and valid):
             self._approach_key, self._approach_t = key, self.t
             self._approach_choice = self._decide_approach(pool, pose)
+        if self.last_resort.active in {i.id for i in pool}:
+            self._approach_choice = self.last_resort.active
         pick = next((i for i in pool if i.id == self._approach_choice), None)
         if pick is None:
             return None

@@ -45,6 +45,19 @@ def replay_command(subcommand: str, card: dict) -> str:
     )
 
 
+def verifier_selection_commands(card: dict) -> list[str]:
+    """The cross-style runs whose cards chose the verifier's ``recolour`` share (its
+    ``recolour_selection``), one ``vista-mani train verifier`` line each."""
+    sel, tc = card.get("recolour_selection") or [], card["train_config"]
+    return [
+        f"vista-mani train verifier --steps {tc['steps']} --threads {tc['threads']} "
+        f"--time-limit-min 0 --recolour {e['recolour']} --unseen-styles "
+        f"{' '.join(e['unseen_styles'])} --out {Path(e['card']).with_suffix('.pt')} "
+        f"--work runs/verifier_style_check/work_{e['recolour']}"
+        for e in sel
+    ]
+
+
 RESTART_LOSS_RISE = 1.05
 """A resumed run with a longer ``--steps`` stretches the cosine, so the learning rate jumps back up
 and the next evaluation's mean training loss rises; a rise by this factor marks a chunk boundary
@@ -150,6 +163,7 @@ def write_models_md(path: str | Path, res: dict) -> str:
             "vista-mani data verifier --out runs/verifier_data/train",
             "vista-mani data verifier --out runs/verifier_data/heldout --heldout --episode 3 "
             "--per-apartment 6",
+            *verifier_selection_commands(ver),
             replay_command("verifier", ver),
         ]
     lines += [
