@@ -180,7 +180,7 @@ VAL_INFORMED = [
     "instead of finding the goal, and it rejected some true small goals (mugs, bowls, a vase, "
     "an alarm clock). Against CoW at 9b74c7a: -0.6 [-5.6, +4.4]. 11.43 decisions/s;",
     "- issue 14, commits a687148-0b6b679 (2026-12-18); **the rows on this page are at 0b6b679** "
-    "(CoW re-run there too). No val run informed the changes; they answer a train-side proxy for "
+    "(CoW re-run there too: the same 180 trajectories as at 9b74c7a). No val run informed the changes; they answer a train-side proxy for "
     "val's unseen palettes: `python -m vista_mani.offline.heldout --repaint FILE` writes held-out "
     "train episodes in the `repaint` variant of their apartments (same layout and targets, every "
     "other colour changed; `vista_mani/envs/scenes/repaint.py`). On 48 of them "
