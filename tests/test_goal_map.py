@@ -10,7 +10,7 @@ import pytest
 from vista_mani.agents.localizers import base as loc_base
 from vista_mani.agents.localizers.base import Localizer
 from vista_mani.agents.nav.cow import CowPolicy
-from vista_mani.agents.nav.goal_map import GoalMap, GoalMapConfig, GoalMapError
+from vista_mani.agents.nav.goal_map import GoalInstance, GoalMap, GoalMapConfig, GoalMapError
 from vista_mani.agents.nav.mapping import Pose2D
 from vista_mani.envs.actions import STOP
 
@@ -116,12 +116,18 @@ def test_instance_ids_are_stable_across_frames(box_world):
     assert [i.id for i in g2.instances] == [first.id + 1]
 
 
-def test_a_rejected_instance_stays_rejected_unless_seen_up_close(room):
+def _rejected_target(room) -> tuple[GoalMap, GoalInstance]:
+    """A goal map whose one confirmed instance (seen twice from afar) was rejected."""
     g = GoalMap()
     _frame(g, room, -1.0, 0.0, 0.0)
     _frame(g, room, -1.25, 0.0, 0.0, step=1)
     (inst,) = g.targets()
     g.reject(inst.id)
+    return g, inst
+
+
+def test_a_rejected_instance_stays_rejected_unless_seen_up_close(room):
+    g, inst = _rejected_target(room)
     assert g.targets() == [] and g.candidates() == [] and g.instance(inst.id).state == "rejected"
     # seen again and again from afar: still nothing to approach
     for t in range(2, 12):
@@ -272,11 +278,7 @@ def test_a_rejected_instance_is_not_approached_again(mask_localizer, box_world, 
 def test_the_last_resort_restores_the_most_doubtful_rejection_only_when_the_budget_ends(room):
     from vista_mani.agents.vista.last_resort import LastResort
 
-    g = GoalMap()
-    _frame(g, room, -1.0, 0.0, 0.0)
-    _frame(g, room, -1.25, 0.0, 0.0, step=1)
-    (inst,) = g.targets()
-    g.reject(inst.id)
+    g, inst = _rejected_target(room)
     lr = LastResort()
     lr.reset(250)
     here = Pose2D(-1.0, 0.0, 0.0)

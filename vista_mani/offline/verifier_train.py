@@ -118,7 +118,7 @@ def recolour_background(x: np.ndarray, rng: np.random.Generator, share: float) -
     return out
 
 
-def split_styles(data: dict, folder: str, styles: tuple[str, ...]) -> tuple[dict, dict]:
+def split_by_style(data: dict, folder: str, styles: tuple[str, ...]) -> tuple[dict, dict]:
     """(crops of apartments in other styles, crops of apartments in ``styles``): a cross-style
     check on train apartments, the proxy for val's unseen palettes."""
     from vista_mani.envs.scenes.catalog import get_scene
@@ -169,7 +169,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     data, held = load(cfg.data), load(cfg.heldout_data)
     unseen = None
     if cfg.unseen_styles:
-        data, unseen = split_styles(data, cfg.data, tuple(cfg.unseen_styles))
+        data, unseen = split_by_style(data, cfg.data, tuple(cfg.unseen_styles))
     model = cv.CropVerifierNet(cv.NetConfig(classes=tuple(TARGET_CATEGORIES)))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     loop = TrainLoop(cfg, work, model, opt, rng, higher_is_better=True)

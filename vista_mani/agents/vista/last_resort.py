@@ -43,16 +43,18 @@ class LastResort:
     def due(self, t: int, goal_map: GoalMap, pose: Pose2D) -> int | None:
         """At step ``t``: restore the most doubtful rejected instance as confirmed when the budget
         only just allows going back to it; its id, or None."""
-        if not self.enabled or self.active is not None or self.max_steps is None:
-            return None
-        if goal_map.targets(pose):
+        if (
+            not (self.enabled and self.rejected)
+            or self.active is not None
+            or self.max_steps is None
+        ):
             return None
         live = {
             k: p
             for k, p in self.rejected.items()
             if (i := goal_map.instance(k)) is not None and i.state == REJECTED
         }
-        if not live:
+        if not live or goal_map.targets(pose):
             return None
         best = max(live, key=lambda k: (live[k], -k))
         if self.max_steps - t > self.steps_back(goal_map, best, pose):
