@@ -180,8 +180,9 @@ VAL_INFORMED = [
     "instead of finding the goal, and it rejected some true small goals (mugs, bowls, a vase, "
     "an alarm clock). Against CoW at 9b74c7a: -0.6 [-5.6, +4.4]. 11.43 decisions/s;",
     "- issue 14, commits a687148-0b6b679 (2026-12-18); **the rows on this page are at 0b6b679** "
-    "(CoW re-run there too: the same 180 trajectories as at 9b74c7a). No val run informed the changes; they answer a train-side proxy for "
-    "val's unseen palettes: `python -m vista_mani.offline.heldout --repaint FILE` writes held-out "
+    "(CoW re-run there too: the same 180 trajectories as at 9b74c7a). Their direction follows val failure records: b0447a0's val timeouts after "
+    "a rejected Stop (read at the start of the session) prompted both; their shares, constants "
+    "and checks are train-side, on a proxy for val's unseen palettes: `python -m vista_mani.offline.heldout --repaint FILE` writes held-out "
     "train episodes in the `repaint` variant of their apartments (same layout and targets, every "
     "other colour changed; `vista_mani/envs/scenes/repaint.py`). On 48 of them "
     "(`--per-apartment 8 --episode 2`, episodes no choice had been made on; `runs/h14/rp48_*`) "
