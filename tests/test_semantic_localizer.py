@@ -347,3 +347,36 @@ def test_distance_bands_use_the_median_valid_depth_and_half_open_bounds():
     assert band(np.array([[0.0, 0.0], [0.0, 0.5]], np.float32), true) == "< 1 m"  # 0 = no depth
     assert band(np.zeros((2, 2), np.float32), true) is None
     assert band(np.full((2, 2), 2.0, np.float32), np.zeros((2, 2), bool)) is None
+
+
+# ----------------------------------------------------------------------------- zoom
+def test_zoom_adds_what_the_centre_crop_shows_and_nothing_outside_it(weights, monkeypatch):
+    """A goal that the full frame's pass misses but the 2x look at the centre finds becomes evidence
+    there (and only there); without ``zoom`` the same frame gives none."""
+    from vista_mani.agents.localizers.zoom import centre_box, merge_zoomed
+
+    assert centre_box(224, 224) == (56, 168, 56, 168)
+    full = np.zeros((4, 4), np.float32)
+    merged = merge_zoomed(full, np.full((2, 2), 0.7, np.float32), centre_box(4, 4))
+    assert merged[1:3, 1:3].min() == pytest.approx(0.7) and merged.sum() == pytest.approx(2.8)
+    with pytest.raises(ValueError, match="does not match"):
+        merge_zoomed(full, np.zeros((3, 3), np.float32), centre_box(4, 4))
+
+    obs = _obs(32, 32)
+    out = {}
+    for name in ("learned", "learned_zoom"):
+        loc = make_localizer(name, {"weights": str(weights[0])})
+        mug = CLASSES.index("Mug")
+        k, s = len(CLASSES), TINY.image_size // 2
+        miss = torch.zeros((k, s, s))
+        miss[0] = 1.0  # background everywhere
+        seen = miss.clone()
+        seen[0, 6:10, 6:10], seen[mug, 6:10, 6:10] = 0.0, 1.0  # a mug in the zoomed crop's middle
+        monkeypatch.setattr(loc, "probabilities", lambda rgb, m=miss: m)
+        monkeypatch.setattr(loc, "zoomed_probabilities", lambda rgb, m=seen: m)
+        loc.reset("mug", _task("Mug"))
+        out[name] = loc.relevance(obs) >= loc.threshold
+    assert not out["learned"].any()
+    ys, xs = np.nonzero(out["learned_zoom"])
+    y0, y1, x0, x1 = centre_box(32, 32)
+    assert len(ys) > 0 and ys.min() >= y0 and ys.max() < y1 and xs.min() >= x0 and xs.max() < x1

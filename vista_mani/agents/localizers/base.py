@@ -51,6 +51,7 @@ _REGISTRY: dict[str, str | type[Localizer]] = {
     "clip_grad": "vista_mani.agents.localizers.clip:ClipGradLocalizer",
     "owl": "vista_mani.agents.localizers.owl:OwlLocalizer",
     "learned": "vista_mani.agents.localizers.semantic:SemanticLocalizer",
+    "learned_zoom": "vista_mani.agents.localizers.semantic:ZoomedSemanticLocalizer",
     "learned_text": "vista_mani.agents.localizers.learned:LearnedLocalizer",
 }
 

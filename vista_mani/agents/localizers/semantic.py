@@ -42,6 +42,7 @@ from vista_mani.agents.localizers.describe import (
     parse_description,
 )
 from vista_mani.agents.localizers.learned import _MEAN, _STD, _cbr, resize_rgb
+from vista_mani.agents.localizers.zoom import centre_box, merge_zoomed
 from vista_mani.agents.weights_file import loading, read_weights_blob
 from vista_mani.paths import model_file
 
@@ -252,7 +253,8 @@ class SemanticLocalizer(Localizer):
     descriptions into category + attributes + relations; false = the category mask alone),
     ``device``, ``colors`` (per-category colour palettes: None = the shipped
     ``localizer_colors.json``, "none" = pooled prototypes only, or a file of ``vista-mani train
-    colors``).
+    colors``), ``zoom`` (also look at the frame's centre at twice the resolution, :mod:`.zoom`; the
+    goal category of :meth:`relevance` only).
     """
 
     name = "learned"
@@ -265,7 +267,9 @@ class SemanticLocalizer(Localizer):
         describe: bool = True,
         device: str = "cpu",
         colors: str | None = None,
+        zoom: bool = False,
     ) -> None:
+        self.zoom = bool(zoom)
         path = Path(weights) if weights else default_weights_path()
         loaded = shared_weights(path, device)
         self.weights_path = str(path)
@@ -287,6 +291,7 @@ class SemanticLocalizer(Localizer):
         self.query = None
         self.last_components: list = []
         self._cache: tuple[np.ndarray, torch.Tensor] | None = None
+        self._zoom_cache: tuple[np.ndarray, torch.Tensor] | None = None
 
     # -------------------------------------------------------------- queries
     def class_of(self, text: str) -> int | None:
@@ -317,6 +322,26 @@ class SemanticLocalizer(Localizer):
             probs = torch.softmax(self.model(x)[0], dim=0)
         self._cache = (rgb, probs)
         return probs
+
+    def zoomed_probabilities(self, rgb: np.ndarray) -> torch.Tensor:
+        """(K, S/2, S/2) probabilities of the frame's central crop (:func:`.zoom.centre_box`), kept
+        for the last frame like :meth:`probabilities`."""
+        if self._zoom_cache is not None and self._zoom_cache[0] is rgb:
+            return self._zoom_cache[1]
+        y0, y1, x0, x1 = centre_box(*rgb.shape[:2])
+        with torch.inference_mode():
+            crop = np.ascontiguousarray(rgb[y0:y1, x0:x1])
+            x = resize_rgb(crop, self.image_size).to(self.device)
+            probs = torch.softmax(self.model(x)[0], dim=0)
+        self._zoom_cache = (rgb, probs)
+        return probs
+
+    def _zoomed_class_map(self, rgb: np.ndarray, class_id: int, full: np.ndarray) -> np.ndarray:
+        box = centre_box(*rgb.shape[:2])
+        sel = self.zoomed_probabilities(rgb)[[class_id]][None]
+        size = (box[1] - box[0], box[3] - box[2])
+        up = F.interpolate(sel, size=size, mode="bilinear", align_corners=False)[0, 0]
+        return merge_zoomed(full, up.cpu().numpy().astype(np.float32), box)
 
     @classmethod
     def prefetch(cls, localizers: Sequence[Localizer], observations: Sequence[dict]) -> None:
@@ -362,6 +387,8 @@ class SemanticLocalizer(Localizer):
             return np.zeros(rgb.shape[:2], np.float32)
         name = self.classes[self.goal_class]
         p = self.class_maps(rgb, [self.goal_class])[0]
+        if self.zoom:
+            p = self._zoomed_class_map(rgb, self.goal_class, p)
         needs = self.use_describe and (self.query.color or self.query.size or self.query.relations)
         if needs and "depth" in observation and "intrinsics" in observation:
             p = self._described(p, rgb, observation)
@@ -402,3 +429,11 @@ class SemanticLocalizer(Localizer):
                 name = self.classes[ids[i]]
                 out[i] = calibrate(maps[j], self.class_thresholds.get(name, 0.5))
         return out
+
+
+class ZoomedSemanticLocalizer(SemanticLocalizer):
+    """``learned_zoom``: :class:`SemanticLocalizer` with ``zoom`` on (for agents that take a
+    localizer by name, e.g. ``cow --agent-opt localizer=learned_zoom``)."""
+
+    def __init__(self, weights: str | None = None, **options: Any) -> None:
+        super().__init__(weights, **{"zoom": True, **options})

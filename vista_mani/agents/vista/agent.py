@@ -138,6 +138,7 @@ class VistaPolicy(CowPolicy):
         verifier_accept: float | None = None,
         verifier_reject: float | None = None,
         last_resort: bool = True,
+        zoom: bool = False,
         threshold: float | None = None,
         commonsense: bool = True,
         seed: int = 0,
@@ -174,7 +175,7 @@ class VistaPolicy(CowPolicy):
         self.inpaint_every = int(inpaint_every)
         self.seed = int(seed)
         self.timer = StageTimer()
-        self.localizer = VistaPerception(self._perceive)
+        self.localizer = VistaPerception(self._perceive, zoom=bool(zoom))
         self.reasoner = build_reasoner(
             reasoner,
             reasoner_path,

@@ -97,8 +97,8 @@ class VistaPerception(Localizer):
     name = "vista"
     privileged = False
 
-    def __init__(self, perceive: Callable[[dict], np.ndarray]):
-        self.text = make_localizer("learned", {})
+    def __init__(self, perceive: Callable[[dict], np.ndarray], zoom: bool = False):
+        self.text = make_localizer("learned", {"zoom": zoom})
         self.threshold = float(self.text.threshold)
         self.perceive = perceive
 
