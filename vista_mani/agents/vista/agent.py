@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, replace
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -59,6 +59,7 @@ from vista_mani.agents.vista.components import (
 )
 from vista_mani.agents.vista.immediate import furniture_points, searched_furniture
 from vista_mani.agents.vista.last_resort import LastResort
+from vista_mani.agents.vista.leads import LEAD_ID, Leads
 from vista_mani.agents.vista.overlay import overlay_panels
 from vista_mani.agents.vista.perception import (
     ImagineAndAlign,
@@ -77,7 +78,7 @@ from vista_mani.agents.vista.reasoning.base import (
     ReasoningInput,
 )
 from vista_mani.agents.vista.route_goal import route_immediate
-from vista_mani.envs.actions import ACTIONS
+from vista_mani.agents.vista.trace_row import trace_row
 from vista_mani.envs.actions import STOP as STOP_ACTION
 
 REASK_STEPS = 8
@@ -87,12 +88,9 @@ SET_ASIDE_STEPS = 40
 ALIGN_TURNS = 3
 """At most this many turns / tilts towards one instance before Stop (no oscillation)."""
 ROUTE_REASONER_WEIGHT = 100.0
-"""The route follower's ``base_weight`` under VISTA: metres from the reasoner's first frontier to
-its last, so that the reasoner (which weighs the follower's route cost like distance, next to its
-imagination and alignment cues) decides and the follower's cost only breaks ties. Chosen on the
-first 24 TRAIN routes: SR 19/24 against 20/24 with the follower deciding (``base_weight`` 1), but
-there imagination and AIS changed 0 and 1 of 12 routes, here 11 and 8 of 24
-(runs/dev_r2r/NOTES.md)."""
+"""The route follower's ``base_weight`` under VISTA: the reasoner decides, the follower's route
+cost only breaks ties. Chosen on the first 24 TRAIN routes: SR 19/24 against 20/24 with the follower
+deciding, but there imagination and AIS changed 0 and 1 of 12 routes, here 11 and 8 of 24."""
 
 
 class VistaPolicy(CowPolicy):
@@ -108,7 +106,8 @@ class VistaPolicy(CowPolicy):
     (the ``rules`` reasoner's stage-2 rejection level: filter support below it rejects),
     ``verifier`` (stage 2's crop verifier: ``learned``, ``clip`` with ``verifier_path=DIR``, or
     ``none``) with ``verifier_accept`` / ``verifier_reject`` (its p(goal) levels), ``last_resort``
-    (:mod:`.last_resort`), ``threshold`` (the localizer's evidence threshold, default: calibrated),
+    (:mod:`.last_resort`), ``leads`` (:mod:`.leads`), ``zoom`` (the localizer's 2x look at the
+    frame's centre, :mod:`vista_mani.agents.localizers.zoom`), ``threshold`` (the localizer's evidence threshold, default: calibrated),
     ``commonsense`` (ESC-style evidence as a reasoner cue and the immediate goal's landmarks),
     ``seed``; R2R: ``route`` and ``parser`` as in ``cow``.
     """
@@ -138,6 +137,7 @@ class VistaPolicy(CowPolicy):
         verifier_accept: float | None = None,
         verifier_reject: float | None = None,
         last_resort: bool = True,
+        leads: bool = True,
         zoom: bool = False,
         threshold: float | None = None,
         commonsense: bool = True,
@@ -188,6 +188,7 @@ class VistaPolicy(CowPolicy):
         )
         self.verifier = build_verifier(verifier, verifier_path)
         self.last_resort = LastResort(bool(last_resort))
+        self.leads = Leads(bool(leads) and self.use_cot)  # a "look closer" is a stage-2 verdict
         self.captioner = TemplateCaptioner(localizer=self.localizer.text)
         self.alignment: ImagineAndAlign | None = None
         self.memory: AlignmentMemory | None = None
@@ -224,6 +225,7 @@ class VistaPolicy(CowPolicy):
             self.commonsense_cue.reset(self.goal, task)
         self.ais.reset()
         self.last_resort.reset(task.max_steps)
+        self.leads.reset()
         if self.alignment is not None:
             self.alignment.reset()
         if self.memory is not None:
@@ -263,37 +265,7 @@ class VistaPolicy(CowPolicy):
         self._decisions = []
         self._frontier_input = None
         action = super().act(observation)
-        total = time.perf_counter() - t0
-        explore = next((d for d in self._decisions if d["decision"] == "explore"), None)
-        last = self._decisions[-1] if self._decisions else None
-        self._trace.append(
-            {
-                "t": self.t - 1,
-                "mode": self.ais.mode,
-                "u": round(self.ais.uncertainty, 4),
-                "s": round(self.ais.similarity, 4),
-                "caption": self.caption,
-                "immediate": self._immediate[0],
-                "route": self.route_state,
-                "attention": self._attention_text,
-                "agent_mode": self.mode,
-                "decisions": [
-                    {k: d[k] for k in ("decision", "choice", "verdicts")} for d in self._decisions
-                ],
-                "reasoning": last["text"] if last else None,
-                "choice": explore["choice"] if explore else None,
-                "probs": explore["probs"] if explore else None,
-                # the frontier decision's full input and the candidates' positions in the agent's
-                # own map frame (start pose = origin, facing +x): what `vista-mani train reasoner`
-                # labels with expert choices (it converts them with the episode's start pose)
-                "reasoning_input": asdict(self._frontier_input) if explore else None,
-                "candidates_xy": self._candidates_xy if explore else None,
-                "action": ACTIONS[action] if 0 <= action < len(ACTIONS) else action,
-                "latency_ms": {
-                    k: round(1000 * v, 2) for k, v in {**self.timer.seconds, "total": total}.items()
-                },
-            }
-        )
+        self._trace.append(trace_row(self, action, time.perf_counter() - t0))
         return action
 
     # --------------------------------------------------------------- perception
@@ -482,7 +454,7 @@ class VistaPolicy(CowPolicy):
         pool = pool[:4]
         if not pool:
             self._approach_key = None
-            return None
+            return self._follow_lead()
         key = tuple((i.id, i.state) for i in pool)
         fresh = key == self._approach_key and self.t - self._approach_t < REASK_STEPS
         valid = self._approach_choice is None or self._approach_choice in {i.id for i in pool}
@@ -494,11 +466,37 @@ class VistaPolicy(CowPolicy):
         pick = next((i for i in pool if i.id == self._approach_choice), None)
         if pick is None:
             return None
+        self.leads.note(pick)
         if pick.id != self._target_id:
             self._target_id = pick.id
             self._viewpoints, self._exploit_steps, self._glanced = [], 0, False
             self.follower.clear()
         return pick
+
+    def _follow_lead(self) -> GoalInstance | None:
+        """No instance to approach: the place of a forgotten one to look at closely (:mod:`.leads`)."""
+        lead = self.leads.pursue(self.goal_map, self.t)
+        if lead is not None and lead.id != self._target_id:
+            self._target_id = lead.id
+            self._viewpoints, self._exploit_steps, self._glanced = [], 0, False
+            self.follower.clear()
+            text = "the instance I went to look at closely was forgotten: look where it was"
+            row = {"decision": "approach", "choice": "LEAD", "verdicts": {}, "probs": {}}
+            self._decisions.append(row | {"text": text})
+        return lead
+
+    def _suspend(self, inst: GoalInstance) -> None:
+        if inst.id != LEAD_ID:
+            return super()._suspend(inst)
+        self.leads.done()  # unreachable or out of patience: a lead is never set aside for later
+        self._drop_target()
+
+    def _failed_look(self, inst: GoalInstance, pose: Pose2D) -> bool:
+        if inst.id != LEAD_ID:
+            return super()._failed_look(inst, pose)
+        self.leads.done()  # faced it from close by and nothing was detected
+        self._drop_target()
+        return True
 
     def _decide_approach(self, pool: list[GoalInstance], pose: Pose2D) -> int | None:
         cands, by_key = [], {}
