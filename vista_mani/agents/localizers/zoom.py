@@ -7,6 +7,11 @@ at its native input size, shows that part of the scene at twice the scale: far o
 nearer ones the network was trained on. The two probability maps are combined by their maximum over
 the crop, so the zoomed look can only add detections (the goal map's 3-D consistency and the agent's
 close-up verification still decide what becomes a target). Cost: one more forward pass per frame.
+
+VISTA has it on (option ``zoom``); ``cow`` has it with ``localizer=learned_zoom``. Chosen on 144
+repainted held-out TRAIN episodes (``python -m vista_mani.offline.heldout --per-apartment 12
+--episode 4 5 --repaint FILE``; ``runs/h14/rp144_*``): VISTA SR 88.9 -> 91.7, 8 won, 4 lost; its
+timeouts after a goal seen from afar went 7 -> 0, its wrong-place stops 8 -> 11.
 """
 
 from __future__ import annotations

@@ -10,6 +10,12 @@ steps. The agent chose to approach the instance, so the place is worth one close
 a copy of the instance, approached and faced like any target, and dropped after that look (a miss
 from close by is real evidence), when the goal map sees an instance again (which then takes over),
 after ``patience`` steps, or when it cannot be reached. Each place is followed up once.
+
+Off by default (VISTA option ``leads``): on those 144 held-out episodes it won 4 and lost 7 (SR
+88.9 -> 86.8; the lost ones followed leads of false detections and ran out of steps), while the
+localizer's 2x look at the frame's centre (``zoom``, :mod:`vista_mani.agents.localizers.zoom`)
+removed the same timeouts by detecting the goal again (SR 88.9 -> 91.7). With ``zoom`` on, leads
+won 0 and lost 1 of the first 44 episodes; the run was stopped there.
 """
 
 from __future__ import annotations
