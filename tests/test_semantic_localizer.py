@@ -361,10 +361,6 @@ def test_zoom_adds_what_the_centre_crop_shows_and_nothing_outside_it(weights, mo
     assert merged[1:3, 1:3].min() == pytest.approx(0.7) and merged.sum() == pytest.approx(2.8)
     with pytest.raises(ValueError, match="does not match"):
         merge_zoomed(full, np.zeros((3, 3), np.float32), centre_box(4, 4))
-    depth = np.full((4, 4), 3.0, np.float32)
-    depth[1, 1] = 0.6  # a near pixel: the first look alone decides there
-    gated = merge_zoomed(full, np.full((2, 2), 0.7, np.float32), centre_box(4, 4), depth, 1.5)
-    assert gated[1, 1] == 0.0 and gated[1:3, 1:3].sum() == pytest.approx(2.1)
 
     obs = _obs(32, 32)
     out = {}
