@@ -11,9 +11,7 @@ close-up verification still decide what becomes a target). Cost: one more forwar
 VISTA has it on (option ``zoom``); ``cow`` has it with ``localizer=learned_zoom``. Chosen on 144
 repainted held-out TRAIN episodes (``python -m vista_mani.offline.heldout --per-apartment 12
 --episode 4 5 --repaint FILE``; ``runs/h14/rp144_*``): VISTA SR 88.9 -> 91.7, 8 won, 4 lost; its
-timeouts after a goal seen from afar went 7 -> 0, its wrong-place stops 8 -> 11. With the depth
-gate (:data:`ZOOM_MIN_DEPTH`) 92.4: against the ungated zoom 4 won, 3 lost, wrong-place stops
-11 -> 7, timeouts 0 -> 3.
+timeouts after a goal seen from afar went 7 -> 0, its wrong-place stops 8 -> 11.
 """
 
 from __future__ import annotations

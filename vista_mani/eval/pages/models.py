@@ -309,13 +309,11 @@ def write_models_md(path: str | Path, res: dict) -> str:
             "network sees the frame area-resized to its input, so a small goal across the room is "
             "one or two output cells. A second pass over the frame's central half at the native "
             "input size (a 2x look) is combined with the first by the per-pixel maximum of the "
-            "goal's probability, at pixels >= 1.5 m away only (beyond the close look a Stop "
-            "needs); it can only add detections, and the goal map and the close look still decide "
-            "what becomes a target (`vista_mani/agents/localizers/zoom.py`). Chosen on 144 "
-            "repainted held-out TRAIN episodes (`heldout --per-apartment 12 --episode 4 5 "
-            "--repaint`): VISTA SR 88.9 -> 91.7 ungated (8 won, 4 lost; wrong-place stops 8 -> "
-            "11), 92.4 with the depth gate (wrong-place stops 7), at the cost of one more "
-            "forward pass per step.",
+            "goal's probability; it can only add detections, and the goal map and the close look "
+            "still decide what becomes a target (`vista_mani/agents/localizers/zoom.py`). Chosen "
+            "on 144 repainted held-out TRAIN episodes (`heldout --per-apartment 12 --episode 4 5 "
+            "--repaint`): VISTA SR 88.9 -> 91.7, 8 won, 4 lost, at the cost of one more forward "
+            "pass per step.",
             "",
         ]
     if loc:
