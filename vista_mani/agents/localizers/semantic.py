@@ -42,7 +42,7 @@ from vista_mani.agents.localizers.describe import (
     parse_description,
 )
 from vista_mani.agents.localizers.learned import _MEAN, _STD, _cbr, resize_rgb
-from vista_mani.agents.localizers.zoom import ZOOM_MIN_DEPTH, centre_box, merge_zoomed
+from vista_mani.agents.localizers.zoom import centre_box, merge_zoomed
 from vista_mani.agents.weights_file import loading, read_weights_blob
 from vista_mani.paths import model_file
 
@@ -336,15 +336,12 @@ class SemanticLocalizer(Localizer):
         self._zoom_cache = (rgb, probs)
         return probs
 
-    def _zoomed_class_map(
-        self, rgb: np.ndarray, class_id: int, full: np.ndarray, depth: np.ndarray | None
-    ) -> np.ndarray:
+    def _zoomed_class_map(self, rgb: np.ndarray, class_id: int, full: np.ndarray) -> np.ndarray:
         box = centre_box(*rgb.shape[:2])
         sel = self.zoomed_probabilities(rgb)[[class_id]][None]
         size = (box[1] - box[0], box[3] - box[2])
         up = F.interpolate(sel, size=size, mode="bilinear", align_corners=False)[0, 0]
-        zoomed = up.cpu().numpy().astype(np.float32)
-        return merge_zoomed(full, zoomed, box, depth, ZOOM_MIN_DEPTH)
+        return merge_zoomed(full, up.cpu().numpy().astype(np.float32), box)
 
     @classmethod
     def prefetch(cls, localizers: Sequence[Localizer], observations: Sequence[dict]) -> None:
@@ -391,7 +388,7 @@ class SemanticLocalizer(Localizer):
         name = self.classes[self.goal_class]
         p = self.class_maps(rgb, [self.goal_class])[0]
         if self.zoom:
-            p = self._zoomed_class_map(rgb, self.goal_class, p, observation.get("depth"))
+            p = self._zoomed_class_map(rgb, self.goal_class, p)
         needs = self.use_describe and (self.query.color or self.query.size or self.query.relations)
         if needs and "depth" in observation and "intrinsics" in observation:
             p = self._described(p, rgb, observation)

@@ -20,11 +20,6 @@ import numpy as np
 
 ZOOM_FRACTION = 0.5
 """The crop's side as a share of the frame's: the central half, i.e. a 2x zoom."""
-ZOOM_MIN_DEPTH = 1.5
-"""Only pixels at least this far (m) take the zoomed look: beyond the close look that a Stop needs
-(0.95 m) with a margin, so that a zoomed false alarm can make a candidate to approach but not the
-close view that is stopped at (the ungated zoom added wrong-place stops, 8 -> 11 on the held-out
-set below)."""
 
 
 def centre_box(h: int, w: int, fraction: float = ZOOM_FRACTION) -> tuple[int, int, int, int]:
@@ -37,22 +32,13 @@ def centre_box(h: int, w: int, fraction: float = ZOOM_FRACTION) -> tuple[int, in
 
 
 def merge_zoomed(
-    full: np.ndarray,
-    zoomed: np.ndarray,
-    box: tuple[int, int, int, int],
-    depth: np.ndarray | None = None,
-    min_depth: float = 0.0,
+    full: np.ndarray, zoomed: np.ndarray, box: tuple[int, int, int, int]
 ) -> np.ndarray:
     """``full`` (H, W) with the crop's area replaced by the maximum of both looks; ``zoomed`` is the
-    crop's map at the crop's resolution. With ``depth`` (H, W metres), only pixels at least
-    ``min_depth`` away take the zoomed look (near objects are large enough for the first one)."""
+    crop's map at the crop's resolution."""
     y0, y1, x0, x1 = box
     if zoomed.shape != (y1 - y0, x1 - x0):
         raise ValueError(f"zoomed map {zoomed.shape} does not match the crop {(y1 - y0, x1 - x0)}")
     out = np.array(full, dtype=np.float32, copy=True)
-    both = np.maximum(out[y0:y1, x0:x1], zoomed)
-    if depth is not None:
-        d = np.asarray(depth, dtype=np.float32).reshape(full.shape)[y0:y1, x0:x1]
-        both = np.where(d >= min_depth, both, out[y0:y1, x0:x1])
-    out[y0:y1, x0:x1] = both
+    out[y0:y1, x0:x1] = np.maximum(out[y0:y1, x0:x1], zoomed)
     return out
