@@ -11,7 +11,10 @@ close-up verification still decide what becomes a target). Cost: one more forwar
 VISTA has it on (option ``zoom``); ``cow`` has it with ``localizer=learned_zoom``. Chosen on 144
 repainted held-out TRAIN episodes (``python -m vista_mani.offline.heldout --per-apartment 12
 --episode 4 5 --repaint FILE``; ``runs/h14/rp144_*``): VISTA SR 88.9 -> 91.7, 8 won, 4 lost; its
-timeouts after a goal seen from afar went 7 -> 0, its wrong-place stops 8 -> 11.
+timeouts after a goal seen from afar went 7 -> 0, its wrong-place stops 8 -> 11. A depth gate
+(the zoomed look only at pixels >= 1.5 m, beyond the close look a Stop needs) scored 92.4 there
+(wrong-place stops 7, timeouts 3) and tied on 72 fresh held-out episodes (``--episode 6``: 94.4
+both); it was not kept (docs/results.md says why).
 """
 
 from __future__ import annotations

@@ -305,6 +305,18 @@ def write_models_md(path: str | Path, res: dict) -> str:
             "decomposed into category + colour + size + relations. Val measurements: "
             "docs/localizer.md and docs/baselines.md.",
             "",
+            "Zoom (VISTA's default, option `zoom`; `localizer=learned_zoom` for `cow`): the "
+            "network sees the frame area-resized to its input, so a small goal across the room is "
+            "one or two output cells. A second pass over the frame's central half at the native "
+            "input size (a 2x look) is combined with the first by the per-pixel maximum of the "
+            "goal's probability; it can only add detections, and the goal map and the close look "
+            "still decide what becomes a target (`vista_mani/agents/localizers/zoom.py`). Chosen "
+            "on 144 repainted held-out TRAIN episodes (`heldout --per-apartment 12 --episode 4 5 "
+            "--repaint`): VISTA SR 88.9 -> 91.7 (8 won, 4 lost; timeouts 7 -> 0, wrong-place "
+            "stops 8 -> 11), at the cost of one more forward pass per step. A depth gate (the "
+            "zoomed look only at pixels >= 1.5 m) scored 92.4 there and tied on 72 fresh held-out "
+            "episodes (`--episode 6`, both 94.4); it was not kept (see docs/results.md).",
+            "",
         ]
     if loc:
         v = loc.get("val", {})
