@@ -16,6 +16,26 @@ def one_torch_thread():
     torch.set_num_threads(n)
 
 
+@pytest.fixture(scope="session")
+def vista_models(tmp_path_factory):
+    """VISTA's option paths (``paf_weights``, ``imagination_path``) to a tiny diffusion imaginer
+    and an untrained filter, built from seed 0 without touching the global torch generator."""
+    pytest.importorskip("diffusers")
+    torch = pytest.importorskip("torch")
+    from vista_mani.agents.vista.imagination import diffusion
+    from vista_mani.agents.vista.models import paf
+
+    d = tmp_path_factory.mktemp("vista_models")
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        cfg = diffusion.DiffusionConfig(
+            image_size=16, block_out_channels=(16, 32), attention_head_dim=8
+        )
+        diffusion.save_weights(d / "diff.pt", diffusion.build_unet(cfg), cfg, {})
+        paf.save_weights(d / "paf.pt", paf.PerceptualAlignmentFilter(), 0.5, {})
+    return {"paf_weights": str(d / "paf.pt"), "imagination_path": str(d / "diff.pt")}
+
+
 @pytest.fixture
 def fake_nav():
     """The evaluation runner's test bench (tests/fake_nav.py): a corridor env registered as

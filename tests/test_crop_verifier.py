@@ -109,25 +109,17 @@ class _FixedVerifier(cv.Verifier):
         return np.full(len(crops), self.p)
 
 
-def test_a_doubting_verifier_keeps_the_agent_from_stopping(box_world, run_episode, tmp_path):
+def test_a_doubting_verifier_keeps_the_agent_from_stopping(box_world, run_episode, vista_models):
     pytest.importorskip("diffusers")
     from test_vista_agent import _FixedFilter
 
     from vista_mani.agents.vista.agent import VistaPolicy
-    from vista_mani.agents.vista.imagination import diffusion
-    from vista_mani.agents.vista.models import paf
     from vista_mani.envs.actions import STOP as STOP_ACTION
 
     torch.manual_seed(0)
-    dcfg = diffusion.DiffusionConfig(
-        image_size=16, block_out_channels=(16, 32), attention_head_dim=8
-    )
-    diffusion.save_weights(tmp_path / "d.pt", diffusion.build_unet(dcfg), dcfg, {})
-    paf.save_weights(tmp_path / "p.pt", paf.PerceptualAlignmentFilter(), 0.5, {})
-    models = {"paf_weights": str(tmp_path / "p.pt"), "imagination_path": str(tmp_path / "d.pt")}
     runs = {}
     for p_goal, last_resort in ((0.9, False), (0.05, False), (0.05, True)):
-        pol = VistaPolicy(**models, verifier="none", last_resort=last_resort)
+        pol = VistaPolicy(**vista_models, verifier="none", last_resort=last_resort)
         pol.verifier = _FixedVerifier(p_goal)
         pol.localizer.text.relevance = lambda obs: obs["test_mask"].astype(np.float32)
         pol.alignment.paf = _FixedFilter(1.0)  # the filter agrees fully: only the verifier doubts

@@ -50,30 +50,22 @@ def test_a_chosen_instance_that_the_goal_map_forgets_becomes_one_lead(room):
     assert off.pursue(g, 2) is None
 
 
-def test_a_goal_seen_once_from_afar_is_looked_at_closely(box_world, run_episode, tmp_path):
+def test_a_goal_seen_once_from_afar_is_looked_at_closely(box_world, run_episode, vista_models):
     """The localizer sees the goal in one frame from afar and then only within 1 m: with leads the
     agent goes to where it was and stops there; without, the forgotten candidate is lost."""
     pytest.importorskip("diffusers")
     from test_vista_agent import _FixedFilter
 
     from vista_mani.agents.vista.agent import VistaPolicy
-    from vista_mani.agents.vista.imagination import diffusion
-    from vista_mani.agents.vista.models import paf
     from vista_mani.envs.actions import STOP
 
     torch.manual_seed(0)
-    dcfg = diffusion.DiffusionConfig(
-        image_size=16, block_out_channels=(16, 32), attention_head_dim=8
-    )
-    diffusion.save_weights(tmp_path / "d.pt", diffusion.build_unet(dcfg), dcfg, {})
-    paf.save_weights(tmp_path / "p.pt", paf.PerceptualAlignmentFilter(), 0.5, {})
-    models = {"paf_weights": str(tmp_path / "p.pt"), "imagination_path": str(tmp_path / "d.pt")}
     world = box_world.BoxWorld(
         room=(-3.0, -1.0, 3.5, 1.0), boxes=((2.6, -0.1, 0.0, 2.8, 0.1, 0.5),), target=0
     )
     runs = {}
     for leads in (True, False):
-        pol = VistaPolicy(**models, verifier="none", leads=leads, spin_steps=0)
+        pol = VistaPolicy(**vista_models, verifier="none", leads=leads, spin_steps=0)
         pol.alignment.paf = _FixedFilter(1.0)
         seen = []
 

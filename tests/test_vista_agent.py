@@ -13,7 +13,6 @@ from vista_mani.agents.api import PolicyOptionError  # noqa: E402
 from vista_mani.agents.registry import policy_is_privileged  # noqa: E402
 from vista_mani.agents.vista import ais  # noqa: E402
 from vista_mani.agents.vista.agent import VistaPolicy  # noqa: E402
-from vista_mani.agents.vista.imagination import diffusion  # noqa: E402
 from vista_mani.agents.vista.models import paf  # noqa: E402
 from vista_mani.agents.vista.perception import describe_attention, direction_peak  # noqa: E402
 
@@ -21,15 +20,8 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
-def models(tmp_path_factory):
-    d = tmp_path_factory.mktemp("vista_models")
-    torch.manual_seed(0)
-    cfg = diffusion.DiffusionConfig(
-        image_size=16, block_out_channels=(16, 32), attention_head_dim=8
-    )
-    diffusion.save_weights(d / "diff.pt", diffusion.build_unet(cfg), cfg, {})
-    paf.save_weights(d / "paf.pt", paf.PerceptualAlignmentFilter(), 0.5, {})
-    return {"paf_weights": str(d / "paf.pt"), "imagination_path": str(d / "diff.pt")}
+def models(vista_models):
+    return vista_models
 
 
 WORLD = dict(

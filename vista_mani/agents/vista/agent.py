@@ -107,9 +107,9 @@ class VistaPolicy(CowPolicy):
     ``verifier`` (stage 2's crop verifier: ``learned``, ``clip`` with ``verifier_path=DIR``, or
     ``none``) with ``verifier_accept`` / ``verifier_reject`` (its p(goal) levels), ``last_resort``
     (:mod:`.last_resort`), ``leads`` (:mod:`.leads`), ``zoom`` (the localizer's 2x look at the
-    frame's centre, :mod:`vista_mani.agents.localizers.zoom`), ``threshold`` (the localizer's evidence threshold, default: calibrated),
-    ``commonsense`` (ESC-style evidence as a reasoner cue and the immediate goal's landmarks),
-    ``seed``; R2R: ``route`` and ``parser`` as in ``cow``.
+    frame's centre, :mod:`vista_mani.agents.localizers.zoom`), ``threshold`` (the localizer's
+    evidence threshold, default: calibrated), ``commonsense`` (ESC-style evidence as a reasoner
+    cue and the immediate goal's landmarks), ``seed``; R2R: ``route`` and ``parser`` as in ``cow``.
     """
 
     def __init__(
@@ -467,29 +467,30 @@ class VistaPolicy(CowPolicy):
         if pick is None:
             return None
         self.leads.note(pick)
-        if pick.id != self._target_id:
-            self._target_id = pick.id
-            self._viewpoints, self._exploit_steps, self._glanced = [], 0, False
-            self.follower.clear()
+        self._retarget(pick)
         return pick
 
+    def _retarget(self, inst: GoalInstance) -> bool:
+        """Make ``inst`` the target; True when it is a new one (no viewpoints tried yet)."""
+        if inst.id == self._target_id:
+            return False
+        self._target_id = inst.id
+        self._viewpoints, self._exploit_steps, self._glanced = [], 0, False
+        self.follower.clear()
+        return True
+
     def _follow_lead(self) -> GoalInstance | None:
-        """No instance to approach: the place of a forgotten one to look at closely (:mod:`.leads`)."""
+        """No instance to approach: where a forgotten one was, to look closely (:mod:`.leads`)."""
         lead = self.leads.pursue(self.goal_map, self.t)
-        if lead is not None and lead.id != self._target_id:
-            self._target_id = lead.id
-            self._viewpoints, self._exploit_steps, self._glanced = [], 0, False
-            self.follower.clear()
+        if lead is not None and self._retarget(lead):
             text = "the instance I went to look at closely was forgotten: look where it was"
-            row = {"decision": "approach", "choice": "LEAD", "verdicts": {}, "probs": {}}
-            self._decisions.append(row | {"text": text})
+            self._decisions.append(dict(decision="approach", choice="LEAD", verdicts={}, text=text))
         return lead
 
     def _suspend(self, inst: GoalInstance) -> None:
         if inst.id != LEAD_ID:
             return super()._suspend(inst)
-        self.leads.done()  # unreachable or out of patience: a lead is never set aside for later
-        self._drop_target()
+        self._failed_look(inst, self.tracker.pose)  # a lead is dropped, never set aside for later
 
     def _failed_look(self, inst: GoalInstance, pose: Pose2D) -> bool:
         if inst.id != LEAD_ID:

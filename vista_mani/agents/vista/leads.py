@@ -41,7 +41,7 @@ class Leads:
         self.lead: GoalInstance | None = None  # its copy, once the goal map forgot it
         self.since = -1
         self.looked: list[tuple[float, float]] = []  # places followed up already
-        self.followed = 0  # leads taken up this episode (the trace and the tests read it)
+        self.followed = 0  # leads taken up this episode
 
     def note(self, inst: GoalInstance) -> None:
         """Stage 3 chose to approach ``inst``; a new choice replaces an older one or a lead."""
