@@ -70,6 +70,7 @@ from vista_mani.agents.vista.perception import (
     direction_peak,
     filter_agreement,
 )
+from vista_mani.agents.vista.reach import Reach
 from vista_mani.agents.vista.reasoning.base import (
     CLOSER,
     EXPLORE,
@@ -79,6 +80,7 @@ from vista_mani.agents.vista.reasoning.base import (
 )
 from vista_mani.agents.vista.route_goal import route_immediate
 from vista_mani.agents.vista.trace_row import trace_row
+from vista_mani.envs.actions import MOVE_AHEAD
 from vista_mani.envs.actions import STOP as STOP_ACTION
 
 REASK_STEPS = 8
@@ -106,10 +108,11 @@ class VistaPolicy(CowPolicy):
     (the ``rules`` reasoner's stage-2 rejection level: filter support below it rejects),
     ``verifier`` (stage 2's crop verifier: ``learned``, ``clip`` with ``verifier_path=DIR``, or
     ``none``) with ``verifier_accept`` / ``verifier_reject`` (its p(goal) levels), ``last_resort``
-    (:mod:`.last_resort`), ``leads`` (:mod:`.leads`), ``zoom`` (the localizer's 2x look at the
-    frame's centre, :mod:`vista_mani.agents.localizers.zoom`), ``threshold`` (the localizer's
-    evidence threshold, default: calibrated), ``commonsense`` (ESC-style evidence as a reasoner
-    cue and the immediate goal's landmarks), ``seed``; R2R: ``route`` and ``parser`` as in ``cow``.
+    (:mod:`.last_resort`), ``leads`` (:mod:`.leads`), ``reach`` (:mod:`.reach`), ``zoom`` (the
+    localizer's 2x look at the frame's centre, :mod:`vista_mani.agents.localizers.zoom`),
+    ``threshold`` (the localizer's evidence threshold, default: calibrated), ``commonsense``
+    (ESC-style evidence as a reasoner cue and the immediate goal's landmarks), ``seed``; R2R:
+    ``route`` and ``parser`` as in ``cow``.
     """
 
     def __init__(
@@ -138,6 +141,7 @@ class VistaPolicy(CowPolicy):
         verifier_reject: float | None = None,
         last_resort: bool = True,
         leads: bool = False,
+        reach: bool = True,
         zoom: bool = True,
         threshold: float | None = None,
         commonsense: bool = True,
@@ -189,6 +193,7 @@ class VistaPolicy(CowPolicy):
         self.verifier = build_verifier(verifier, verifier_path)
         self.last_resort = LastResort(bool(last_resort))
         self.leads = Leads(bool(leads) and self.use_cot)  # a "look closer" is a stage-2 verdict
+        self.reach = Reach(bool(reach) and self.use_cot, stop_distance=stop_distance)
         self.captioner = TemplateCaptioner(localizer=self.localizer.text)
         self.alignment: ImagineAndAlign | None = None
         self.memory: AlignmentMemory | None = None
@@ -226,6 +231,7 @@ class VistaPolicy(CowPolicy):
         self.ais.reset()
         self.last_resort.reset(task.max_steps)
         self.leads.reset()
+        self.reach.reset()
         if self.alignment is not None:
             self.alignment.reset()
         if self.memory is not None:
@@ -285,8 +291,7 @@ class VistaPolicy(CowPolicy):
         )
         rf = self.route_follower
         if rf is not None and self.alignment.imagines and mode == "dynamic":
-            # a route: the current sub-instruction's place (the room to enter, the landmark to
-            # pass); a new sub-goal redraws the imagination at once
+            # a route: the current sub-instruction's place; a new one redraws the imagination
             imm = route_immediate(
                 rf.steps, rf.progress.index, self.captioner.priors["room_of_furniture"]
             )
@@ -297,8 +302,7 @@ class VistaPolicy(CowPolicy):
         elif rf is not None:
             rf.watch([])
         elif self.alignment.imagines and mode == "dynamic" and (refresh or not self._immediate[1]):
-            # the immediate goal itself ("a kitchen with a counter"), not the final goal: the two
-            # modes imagine different things
+            # the immediate goal itself ("a kitchen with a counter"): the modes imagine apart
             self._immediate = self.captioner.immediate(
                 self.goal,
                 self.category,
@@ -320,15 +324,8 @@ class VistaPolicy(CowPolicy):
             return evidence
         self._attention = attention
         self._attention_text = describe_attention(attention, self.alignment.threshold)
-        self.timer.run(
-            "memory",
-            self.memory.update,
-            attention,
-            obs["depth"],
-            obs["intrinsics"],
-            obs["camera_pose"],
-            pose,
-        )
+        where = (obs["depth"], obs["intrinsics"], obs["camera_pose"], pose)
+        self.timer.run("memory", self.memory.update, attention, *where)
         return evidence
 
     def _agreement(self) -> float:
@@ -432,6 +429,9 @@ class VistaPolicy(CowPolicy):
             self._decisions[-1]["choice"] = f"face the instance, then {out.choice}"
             return face
         if out.choice == STOP:
+            if self.reach.step_in(inst.id, evidence, pose, self.map, self.planner):
+                self._decisions[-1]["choice"] = "step in, then STOP"
+                return MOVE_AHEAD
             return STOP_ACTION
         if out.verdicts.get(STOP) == "reject":
             self.goal_map.reject(inst.id)
