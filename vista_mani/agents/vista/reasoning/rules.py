@@ -292,8 +292,14 @@ class RulesReasoner(Reasoner):
             verify = (
                 f"the localizer verifies an instance {stop.cue('distance_m'):.2f} m away; the "
                 f"filter agrees on {max(stop.cue('agreement', -1.0), 0.0):.2f} of its pixels, the "
-                f"memory {max(stop.cue('memory', -1.0), 0.0):.2f}: {verdicts.get(stop.key)}"
+                f"memory {max(stop.cue('memory', -1.0), 0.0):.2f}"
             )
+            if stop.cue("verifier", -1.0) >= 0:
+                verify += (
+                    f", the crop verifier {stop.cue('verifier'):.2f} "
+                    f"(look {int(stop.cue('attempts')) + 1})"
+                )
+            verify += f": {verdicts.get(stop.key)}"
             decide = (
                 "stop: the goal is verified within reach"
                 if best.kind == "stop"
