@@ -73,6 +73,6 @@ def test_a_mask_bleeding_onto_the_table_no_longer_stops_out_of_reach(
     (a_on, pose_on, c_on, n_on), (a_off, pose_off, c_off, n_off) = runs[True], runs[False]
     assert a_on[-1] == STOP and a_off[-1] == STOP
     assert box_world.target_distance(world, pose_off) >= 1.0  # stopped at the table's edge
-    assert n_on >= 1 and "step in, then STOP" in c_on
-    assert n_off == 0 and "step in, then STOP" not in c_off
+    assert n_on >= 1 and any(c.startswith("step in, then STOP") for c in c_on)
+    assert n_off == 0 and not any(c.startswith("step in") for c in c_off)
     assert box_world.target_distance(world, pose_on) < 1.0

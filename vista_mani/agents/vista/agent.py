@@ -430,7 +430,7 @@ class VistaPolicy(CowPolicy):
             return face
         if out.choice == STOP:
             if self.reach.step_in(inst.id, evidence, pose, self.map, self.planner):
-                self._decisions[-1]["choice"] = "step in, then STOP"
+                self._decisions[-1]["choice"] = f"step in, then STOP ({self.reach.why})"
                 return MOVE_AHEAD
             return STOP_ACTION
         if out.verdicts.get(STOP) == "reject":

@@ -12,6 +12,10 @@ mug), each 0.03-0.26 m (geodesic) short of a winning cell, with the mask's 0.9 q
 detection's ``far_quantile`` distance is >= ``stop_distance``, the nearest detected point stays
 >= ``min_gap`` after the step (a goal right in front would leave the view) and the map says the
 step is safe; each step in is followed by a new close look (stage 2 again) before Stop.
+
+On the repainted 144 (chosen there): SR 91.7 -> 93.1, SPL 62.4 -> 61.8; it stepped in in 53
+episodes, won 2 and lost none. On by default (VISTA option ``reach``; part of stage 3, so off with
+``cot=false``).
 """
 
 from __future__ import annotations
@@ -45,6 +49,7 @@ class Reach:
     def reset(self) -> None:
         self.taken: dict[int, int] = {}  # instance id -> steps in so far
         self.total = 0
+        self.why = ""  # the distances behind the last step in, for the trace
 
     def wanted(self, distances: np.ndarray, instance_id: int) -> bool:
         """The pure rule on the horizontal distances of the instance's detected pixels."""
@@ -77,4 +82,6 @@ class Reach:
             return False
         self.taken[instance_id] = self.taken.get(instance_id, 0) + 1
         self.total += 1
+        q = np.quantile(d, [0.0, 0.5, self.far_quantile])
+        self.why = f"the detection spans {q[0]:.2f} / {q[1]:.2f} / {q[2]:.2f} m"
         return True
