@@ -17,6 +17,7 @@ from vista_mani.agents.vista.reach import Reach
 def test_the_rule_steps_in_only_while_part_of_the_detection_is_out_of_reach():
     r = Reach(steps=2)
     near_table_far_goal = np.r_[np.full(60, 0.8), np.full(20, 1.3)]  # median 0.8, 0.9 q 1.3
+    assert not r.wanted(np.r_[np.full(60, 0.8), np.full(20, 1.05)], 1)  # a fringe behind it
     assert r.wanted(near_table_far_goal, 1)
     assert not r.wanted(np.full(80, 0.8), 1)  # all of it within reach: Stop
     assert not r.wanted(np.r_[np.full(60, 0.5), np.full(20, 1.3)], 1)  # right in front: Stop
@@ -52,7 +53,7 @@ def test_a_mask_bleeding_onto_the_table_no_longer_stops_out_of_reach(
     from vista_mani.agents.vista.agent import VistaPolicy
     from vista_mani.envs.actions import STOP
 
-    boxes = ((1.0, -0.4, 0.0, 1.6, 0.4, 0.45), (1.45, -0.06, 0.45, 1.55, 0.06, 0.6))
+    boxes = ((1.0, -0.4, 0.0, 2.0, 0.4, 0.4), (1.45, -0.06, 0.4, 1.55, 0.06, 0.55))
     world = box_world.BoxWorld(room=(-1.0, -1.5, 2.5, 1.5), boxes=boxes, target=1)
     table = box_world.BoxWorld(room=(-1.0, -1.5, 2.5, 1.5), boxes=boxes, target=0)
     runs = {}

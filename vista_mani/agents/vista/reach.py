@@ -9,13 +9,16 @@ of issue 14 (``python -m vista_mani.offline.heldout --per-apartment 12 --episode
 and ``--episode 6``) that was 4 of VISTA's 15 wrong-place stops (an alarm clock three times, a
 mug), each 0.03-0.26 m (geodesic) short of a winning cell, with the mask's 0.9 quantile at
 1.3-1.4 m. So before Stop the agent steps in, at most ``steps`` times per instance, while the
-detection's ``far_quantile`` distance is >= ``stop_distance``, the nearest detected point stays
+detection's ``far_quantile`` distance is >= ``stop_distance`` + one step (less is the fringe a
+mask has on the wall or floor behind a goal within reach), the nearest detected point stays
 >= ``min_gap`` after the step (a goal right in front would leave the view) and the map says the
 step is safe; each step in is followed by a new close look (stage 2 again) before Stop.
 
-On the repainted 144 (chosen there): SR 91.7 -> 93.1, SPL 62.4 -> 61.8; it stepped in in 53
-episodes, won 2 and lost none. On by default (VISTA option ``reach``; part of stage 3, so off with
-``cot=false``).
+Chosen on those sets and two fresh ones (``--episode 7``, 72 unpainted; ``--episode 8
+--repaint``, 72): with a far threshold of ``stop_distance`` alone the agent stepped in in 116 of
+288 episodes, won 3 and lost none, at 2.5-3.2 SPL points on the fresh sets; every win had the far
+part at >= 1.30 m and no step in below 1.2 m won, hence the extra step. On by default (VISTA
+option ``reach``; part of stage 3, so off with ``cot=false``).
 """
 
 from __future__ import annotations
@@ -58,9 +61,8 @@ class Reach:
         if self.taken.get(instance_id, 0) >= self.steps:
             return False
         far = float(np.quantile(distances, self.far_quantile))
-        return (
-            far >= self.stop_distance and float(np.min(distances)) - self.step_size >= self.min_gap
-        )
+        beyond = far >= self.stop_distance + self.step_size  # a step beyond reach, not a fringe
+        return beyond and float(np.min(distances)) - self.step_size >= self.min_gap
 
     def step_in(
         self,
