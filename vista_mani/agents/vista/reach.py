@@ -17,8 +17,9 @@ step is safe; each step in is followed by a new close look (stage 2 again) befor
 Chosen on those sets and two fresh ones (``--episode 7``, 72 unpainted; ``--episode 8
 --repaint``, 72): with a far threshold of ``stop_distance`` alone the agent stepped in in 116 of
 288 episodes, won 3 and lost none, at 2.5-3.2 SPL points on the fresh sets; every win had the far
-part at >= 1.30 m and no step in below 1.2 m won, hence the extra step. On by default (VISTA
-option ``reach``; part of stage 3, so off with ``cot=false``).
+part at >= 1.30 m and no step in below 1.2 m won, hence the extra step. With it: 46 of the 288
+trajectories change, 3 won (SR 91.7 -> 93.1, 93.1 -> 94.4, 95.8 -> 95.8), none lost, SPL +0.5,
+-0.3, -1.7. On by default (VISTA option ``reach``; part of stage 3, so off with ``cot=false``).
 """
 
 from __future__ import annotations
