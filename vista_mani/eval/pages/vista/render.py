@@ -92,8 +92,8 @@ def intro(results: VistaResults) -> list[str]:
         "",
         "VISTA runs with its embedded defaults: the `rules` reasoner, the shipped diffusion imaginer "
         "(8 DDIM steps in the agent), the shipped goal-conditioned Perceptual Alignment Filter, the "
-        "shipped crop verifier of stage 2 with stage 3's last resort, the "
-        f"learned localizer (v2), and AIS thresholds tau_u = {cal.get('tau_u', 0.5):.3f}, tau_s = "
+        "shipped crop verifier of stage 2 with stage 3's last resort and step in, the "
+        f"learned localizer (v2) with its 2x zoom, and AIS thresholds tau_u = {cal.get('tau_u', 0.5):.3f}, tau_s = "
         f"{cal.get('tau_s', 0.5):.3f} "
         + (
             f"calibrated on {cal.get('episodes')} {cal.get('split')} episodes "
@@ -204,8 +204,8 @@ VAL_INFORMED = [
     "enough to verify; in 7 a rejected instance was not restored because other confirmed "
     "instances remained, the agent approaching one, when the budget ended (seen on val, left "
     "alone);",
-    "- issue 14, commits 068ee45-347d10b (2026-12-18); **the VISTA rows on this page are at "
-    "347d10b** (CoW's code did not change, its row stays at 0b6b679). The direction (timeouts "
+    "- issue 14, commits 068ee45-347d10b (2026-12-18); the VISTA rows were at 347d10b until "
+    "7a11215 (below; CoW's code did not change, its row stays at 0b6b679). The direction (timeouts "
     "where no instance ever came close, 15 of 26 at 0b6b679) had been seen on val; the diagnosis "
     "and the choices were made on 144 fresh repainted held-out train episodes (`heldout "
     "--per-apartment 12 --episode 4 5 --repaint`, `runs/h14/rp144_*`). There VISTA had SR 88.9 "
@@ -226,6 +226,21 @@ VAL_INFORMED = [
     "fresh held-out check (`--episode 6`, 72 episodes) tied (94.4 both, SPL 60.6 against 62.9), "
     "and the gate was dropped. Both val runs had been seen before that choice. CoW with the "
     "same zoom (`localizer=learned_zoom`, `runs/h14/val_cow_zoom`): SR 77.2, SPL 52.1, -0.6 [-6.1, +4.4] against CoW without it (timeouts 19 -> 8, wrong-place stops 20 -> 33): the zoom alone does not help CoW; VISTA's stage-2 verification is what turns its extra detections into successes (VISTA minus this CoW: +5.0 [+0.0, +10.6]);",
+    "- issue 14, commits 8f9bac8-7a11215 (2026-12-18); **the VISTA rows on this page are at "
+    "7a11215**. The change followed held-out train failure records (`runs/h14/rp144_vista_zoom`, "
+    "`runs/h14/pl72_nogate`; the same listing printed 347d10b's val wrong-place stops beside "
+    "them, and nothing was chosen from those), where 4 of VISTA's 15 "
+    "wrong-place stops were 0.03-0.26 m short of a winning cell: the goal map verified a mask "
+    "that bleeds onto the table in front of a small goal (median 0.8 m, goal 1.1-1.3 m away). "
+    "Stage 3 now **steps in** before Stop while the detection's 0.9 quantile lies a step beyond "
+    "`stop_distance` (`vista_mani/agents/vista/reach.py`, option `reach`). On the repainted 144 "
+    "and two fresh sets (`heldout --per-apartment 12 --episode 7`, 72 unpainted; `--episode 8 "
+    "--repaint`, 72) it changed 46 of 288 trajectories, won 3 and lost none (+1.0 [0.0, +2.4]; "
+    "SR 91.7 -> 93.1, 93.1 -> 94.4, 95.8 -> 95.8); the one-step margin was chosen there (without "
+    "it 116 trajectories changed for the same 3 wins, at 2.5-3.2 SPL points on the fresh sets). "
+    "A higher `verifier_reject` (0.5) was tried on the repainted 144 and dropped: 3 won, 3 lost, "
+    "wrong-place stops 9 -> 5 but timeouts 1 -> 5. Val at 7a11215: SR 82.2, SPL 50.4, the same "
+    "successes as 347d10b (16 of 180 trajectories changed, none won or lost; SPL -0.6);",
     "- issue 15 (routes): no val run informed it. The issue's own val_unseen numbers (search for "
     "the stopping landmark alone) motivated route following; its constants were chosen on the "
     "first 24 TRAIN routes, the parser on train instructions (a held-out-phrasing proxy built "
