@@ -231,7 +231,7 @@ class VistaPolicy(CowPolicy):
         self.ais.reset()
         self.last_resort.reset(task.max_steps)
         self.leads.reset()
-        self.reach.reset()
+        self.reach.reset(self.step_size)  # the preset's step
         if self.alignment is not None:
             self.alignment.reset()
         if self.memory is not None:

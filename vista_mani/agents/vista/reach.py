@@ -50,7 +50,10 @@ class Reach:
         self.stop_distance, self.step_size = float(stop_distance), float(step_size)
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, step_size: float | None = None) -> None:
+        """A new episode; ``step_size``: its preset's MoveAhead length (default: unchanged)."""
+        if step_size is not None:
+            self.step_size = float(step_size)
         self.taken: dict[int, int] = {}  # instance id -> steps in so far
         self.total = 0
         self.why = ""  # the distances behind the last step in, for the trace
