@@ -55,8 +55,12 @@ class Reach:
         if step_size is not None:
             self.step_size = float(step_size)
         self.taken: dict[int, int] = {}  # instance id -> steps in so far
-        self.total = 0
         self.why = ""  # the distances behind the last step in, for the trace
+
+    @property
+    def total(self) -> int:
+        """Steps in taken this episode."""
+        return sum(self.taken.values())
 
     def wanted(self, distances: np.ndarray, instance_id: int) -> bool:
         """The pure rule on the horizontal distances of the instance's detected pixels."""
@@ -87,7 +91,6 @@ class Reach:
         if not bool(grid.moves_ok(np.array([[pose.x, pose.y]]), np.array([end]))[0]):
             return False
         self.taken[instance_id] = self.taken.get(instance_id, 0) + 1
-        self.total += 1
         q = np.quantile(d, [0.0, 0.5, self.far_quantile])
         self.why = f"the detection spans {q[0]:.2f} / {q[1]:.2f} / {q[2]:.2f} m"
         return True
