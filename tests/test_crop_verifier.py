@@ -167,6 +167,7 @@ def test_verifier_trainer_writes_loadable_weights_and_a_card(tmp_path):
     rng = np.random.default_rng(0)
     for name in ("train", "held"):
         (tmp_path / name).mkdir()
+        (tmp_path / name / "manifest.json").write_text(json.dumps({"episodes": ["e"]}))
         n = 40
         np.savez_compressed(
             tmp_path / name / "chunk_000.npz",
@@ -241,3 +242,48 @@ def test_the_recolouring_choice_is_copied_into_the_card_and_rendered(tmp_path):
     assert any("| 0.5 | 0.900 | 90.0 | 40.0 | 0.930 |" in line for line in selection_lines(card))
     (cmd,) = verifier_selection_commands(card)
     assert "--recolour 0.5 --unseen-styles coastal" in cmd and "--steps 9" in cmd
+
+
+def _chunk(folder, ids, n, seed):
+    import json
+
+    rng = np.random.default_rng(seed)
+    folder.mkdir()
+    (folder / "manifest.json").write_text(json.dumps({"episodes": ids}))
+    np.savez_compressed(
+        folder / "chunk_000.npz",
+        x=rng.integers(0, 255, (n, 8, 8, 4), dtype=np.uint8),
+        y=np.arange(n) % 2 == 0,
+        c=np.zeros(n, np.int8),
+        pixels=np.full(n, 30, np.int32),
+        episode=(np.arange(n) % len(ids)).astype(np.int32),
+    )
+
+
+def test_several_data_folders_concatenate_with_their_episode_ids_kept_apart(tmp_path):
+    from vista_mani.offline.verifier_data import load_many
+
+    _chunk(tmp_path / "a", ["train_001_Mug_00", "train_001_Vase_00"], 4, 0)
+    _chunk(tmp_path / "b", ["train_002_Mug_00~repaint"], 3, 1)
+    d, names = load_many([tmp_path / "a", tmp_path / "b"])
+    assert len(d["y"]) == 7 and names[2] == "train_002_Mug_00~repaint"
+    assert [names[e][:9] for e in d["episode"]] == ["train_001"] * 4 + ["train_002"] * 3
+    one, _ = load_many(str(tmp_path / "a"))  # a single folder, as older cards name it
+    assert np.array_equal(one["x"], d["x"][:4])
+    with pytest.raises(FileNotFoundError, match="no chunk"):
+        load_many([tmp_path / "a", tmp_path / "missing"])
+
+
+def test_the_models_page_rebuilds_each_verifier_data_command_from_its_folder(tmp_path):
+    from vista_mani.eval.pages.models import verifier_data_commands, verifier_replay_command
+
+    _chunk(tmp_path / "rp", [f"train_{a:03d}_Mug_01~repaint" for a in (1, 2)] * 2, 4, 0)
+    _chunk(tmp_path / "held", ["train_000_Mug_03", "train_010_Mug_03"], 2, 1)
+    tc = {"data": [str(tmp_path / "rp")], "heldout_data": str(tmp_path / "held")}
+    card = {"train_config": tc | {"steps": 9, "threads": 1, "recolour": 0.5}, "steps": 9}
+    rp, held = verifier_data_commands(card)
+    assert rp.endswith("--episode 1 --per-apartment 2 --repaint") and "--heldout" not in rp
+    assert held.endswith("--heldout --episode 3 --per-apartment 1")
+    assert f"--data {tmp_path / 'rp'} --heldout-data {tmp_path / 'held'}" in (
+        verifier_replay_command(card)
+    )

@@ -10,10 +10,12 @@ pixels belong to an instance of that category, **false** below 5 % (in between: 
 
 Apartments: ``--heldout`` the trainers' held-out train apartments (train_000, 010, ...), else the
 other train apartments; ``--episode K`` the K-th episode of each (apartment, category) pair,
-``--per-apartment`` categories per apartment. Resumable: episodes are written in chunks of
+``--per-apartment`` categories per apartment; ``--repaint`` the same episodes in the ``repaint``
+variant of their apartments (:mod:`vista_mani.envs.scenes.repaint`: unseen colours around the same
+targets, so the verifier learns crops whose surroundings no train style paints). Resumable: episodes are written in chunks of
 ``--chunk`` (``<out>/chunk_NNN.npz``) and a rerun skips the chunks already there.
 
-    vista-mani data verifier --out runs/verifier_data/train [--heldout] [--episode 2]
+    vista-mani data verifier --out runs/verifier_data/train [--heldout] [--episode 2] [--repaint]
 """
 
 from __future__ import annotations
@@ -72,7 +74,9 @@ def frame_samples(rgb, probs_cal, seg_category, categories, cfg: CropConfig):
     return xs, ys, cs, ns
 
 
-def run_episodes(ids: list[str], out: Path, chunk: int, cfg: CropConfig) -> None:
+def run_episodes(
+    ids: list[str], out: Path, chunk: int, cfg: CropConfig, repaint: bool = False
+) -> None:
     import gymnasium as gym
     from mani_skill.utils.wrappers import CPUGymWrapper
     from tqdm import tqdm
@@ -88,6 +92,11 @@ def run_episodes(ids: list[str], out: Path, chunk: int, cfg: CropConfig) -> None
     from vista_mani.eval.run.loop import ACTION_NAMES
 
     eps = {e["id"]: e for e in load_split("train").episodes}
+    if repaint:
+        from vista_mani.offline.heldout import repainted_episodes
+
+        eps = {e["id"]: e for e in repainted_episodes([i for i in ids if i in eps])}
+        ids = [f"{i}~repaint" for i in ids]
     nouns = [category_words(c) for c in TARGET_CATEGORIES]
     index = {epid: i for i, epid in enumerate(ids)}
     missing = [i for i in ids if i not in eps]
@@ -172,12 +181,33 @@ def load(folder: str | Path) -> dict[str, np.ndarray]:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0].files}
 
 
+def load_many(folders: str | Path | tuple | list) -> tuple[dict[str, np.ndarray], list[str]]:
+    """The crops of several data folders, concatenated, and the episode ids their ``episode``
+    field indexes (each folder's indices shifted past the previous folders' manifests)."""
+    folders = [folders] if isinstance(folders, (str, Path)) else list(folders)
+    if not folders:
+        raise FileNotFoundError("no verifier data folder given")
+    datas, names = [], []
+    for f in folders:
+        d = load(f)
+        manifest = Path(f) / "manifest.json"
+        try:
+            ids = json.loads(manifest.read_text())["episodes"]
+        except (OSError, ValueError, KeyError) as e:
+            raise FileNotFoundError(f"{manifest}: no episode list ({e!r})") from e
+        d["episode"] = d["episode"].astype(np.int64) + len(names)
+        datas.append(d)
+        names += ids
+    return {k: np.concatenate([d[k] for d in datas]) for k in datas[0]}, names
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder (chunks, manifest.json)")
     p.add_argument("--heldout", action="store_true", help="the held-out train apartments")
     p.add_argument("--episode", type=int, default=2, help="K-th episode of each pair")
     p.add_argument("--per-apartment", type=int, default=3, help="categories per apartment")
     p.add_argument("--chunk", type=int, default=10, help="episodes per file (resume unit)")
+    p.add_argument("--repaint", action="store_true", help="the episodes' repainted apartments")
 
 
 def cli(args: argparse.Namespace) -> int:
@@ -187,15 +217,16 @@ def cli(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     manifest = {
         "schema_version": 1,
-        "episodes": ids,
+        "episodes": [f"{i}~repaint" for i in ids] if args.repaint else ids,
         "heldout": bool(args.heldout),
+        "repaint": bool(args.repaint),
         "crop": cfg.__dict__,
         "agent": "cow + learned localizer",
         "labels": {"true_share": TRUE_SHARE, "false_share": FALSE_SHARE},
         "frame_every": FRAME_EVERY,
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
-    run_episodes(ids, out, args.chunk, cfg)
+    run_episodes(ids, out, args.chunk, cfg, repaint=args.repaint)
     d = load(out)
     print(f"{out}: {len(d['y'])} crops, {int(d['y'].sum())} true, {int((~d['y']).sum())} false")
     return 0

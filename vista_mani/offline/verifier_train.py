@@ -2,8 +2,8 @@
 
 Writes ``data/models/crop_verifier.pt`` (fp16) with its card ``crop_verifier.json`` (config, data
 hashes, training history, the held-out measurements). Data: ``vista-mani data verifier`` folders,
-``--data`` from the train apartments and ``--heldout-data`` from the held-out train apartments
-(:mod:`.verifier_data`). ``--resume`` continues ``<work>/checkpoint.pt`` bit-exactly.
+``--data`` (one or more) from the train apartments and ``--heldout-data`` (one or more) from the
+held-out train apartments (:mod:`.verifier_data`), plain and ``--repaint``-ed. ``--resume`` continues ``<work>/checkpoint.pt`` bit-exactly.
 
 Training: BCE with the positives down-weighted to the negatives' total (false alarms are the rarer,
 costlier class), AdamW with the shared warm-up + cosine schedule (:class:`.train_loop.TrainLoop`),
@@ -34,15 +34,15 @@ import torch.nn.functional as F
 from vista_mani.agents.vista.models import crop_verifier as cv
 from vista_mani.offline.paf_verification import auc
 from vista_mani.offline.train_loop import TrainLoop, start_run
-from vista_mani.offline.verifier_data import load
+from vista_mani.offline.verifier_data import load_many
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     """Training run settings (defaults: about 10 minutes on 1 CPU thread)."""
 
-    data: str = "runs/verifier_data/train"
-    heldout_data: str = "runs/verifier_data/heldout"
+    data: tuple[str, ...] = ("runs/verifier_data/train",)
+    heldout_data: tuple[str, ...] = ("runs/verifier_data/heldout",)
     out: str = str(cv.default_weights_path())
     work: str = "runs/verifier_train"
     seed: int = 0
@@ -118,12 +118,12 @@ def recolour_background(x: np.ndarray, rng: np.random.Generator, share: float) -
     return out
 
 
-def split_by_style(data: dict, folder: str, styles: tuple[str, ...]) -> tuple[dict, dict]:
+def split_by_style(data: dict, names: list[str], styles: tuple[str, ...]) -> tuple[dict, dict]:
     """(crops of apartments in other styles, crops of apartments in ``styles``): a cross-style
-    check on train apartments, the proxy for val's unseen palettes."""
+    check on train apartments, the proxy for val's unseen palettes. ``names``: the episode ids
+    that ``data["episode"]`` indexes (:func:`.verifier_data.load_many`)."""
     from vista_mani.envs.scenes.catalog import get_scene
 
-    names = json.loads((Path(folder) / "manifest.json").read_text())["episodes"]
     style = {}
     for n in names:
         apt = n[: len("train_000")]
@@ -155,10 +155,16 @@ def selection_entry(path: str) -> dict:
     }
 
 
-def file_hash(folder: str) -> str:
+def as_folders(value: str | tuple | list) -> tuple[str, ...]:
+    """One folder or several, as a tuple (configs written before several were allowed name one)."""
+    return (value,) if isinstance(value, str) else tuple(value)
+
+
+def file_hash(folders: str | tuple | list) -> str:
     h = hashlib.sha256()
-    for f in sorted(Path(folder).glob("chunk_*.npz")):
-        h.update(f.read_bytes())
+    for folder in as_folders(folders):
+        for f in sorted(Path(folder).glob("chunk_*.npz")):
+            h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
 
@@ -166,10 +172,11 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     from vista_mani.envs.scenes.spec import TARGET_CATEGORIES
 
     rng, work = start_run(cfg)
-    data, held = load(cfg.data), load(cfg.heldout_data)
+    cfg = replace(cfg, data=as_folders(cfg.data), heldout_data=as_folders(cfg.heldout_data))
+    (data, names), (held, _) = load_many(cfg.data), load_many(cfg.heldout_data)
     unseen = None
     if cfg.unseen_styles:
-        data, unseen = split_by_style(data, cfg.data, tuple(cfg.unseen_styles))
+        data, unseen = split_by_style(data, names, tuple(cfg.unseen_styles))
     model = cv.CropVerifierNet(cv.NetConfig(classes=tuple(TARGET_CATEGORIES)))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     loop = TrainLoop(cfg, work, model, opt, rng, higher_is_better=True)
@@ -204,9 +211,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
         "train_config": asdict(cfg),
         "data": {
             "manifest_hash": train_hash,
-            "train": {"folder": cfg.data, "sha256_16": train_hash, "n": int(len(y))},
+            "train": {"folders": list(cfg.data), "sha256_16": train_hash, "n": int(len(y))},
             "heldout": {
-                "folder": cfg.heldout_data,
+                "folders": list(cfg.heldout_data),
                 "sha256_16": file_hash(cfg.heldout_data),
                 "n": int(len(held["y"])),
             },
@@ -229,7 +236,14 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     d = TrainConfig()
-    for name in ("data", "heldout_data", "out", "work"):
+    for name in ("data", "heldout_data"):
+        p.add_argument(
+            "--" + name.replace("_", "-"),
+            nargs="+",
+            default=list(getattr(d, name)),
+            help="one or more `vista-mani data verifier` folders",
+        )
+    for name in ("out", "work"):
         p.add_argument("--" + name.replace("_", "-"), default=getattr(d, name))
     for name in ("steps", "seed", "eval_every", "stop_at", "threads"):
         p.add_argument("--" + name.replace("_", "-"), type=int, default=getattr(d, name))
@@ -260,9 +274,11 @@ def cli(args: argparse.Namespace) -> int:
         TrainConfig(),
         **{
             k: getattr(args, k)
-            for k in ("data", "heldout_data", "out", "work", "steps", "seed", "eval_every")
+            for k in ("out", "work", "steps", "seed", "eval_every")
             + ("stop_at", "threads", "time_limit_min", "recolour")
         },
+        data=tuple(args.data),
+        heldout_data=tuple(args.heldout_data),
         unseen_styles=tuple(args.unseen_styles),
         selection_cards=tuple(args.selection_cards),
     )

@@ -58,6 +58,51 @@ def verifier_selection_commands(card: dict) -> list[str]:
     ]
 
 
+def verifier_data_commands(card: dict) -> list[str]:
+    """The ``vista-mani data verifier`` line of each data folder the verifier card names, rebuilt
+    from the folder's episode ids (category count, episode index, held-out, repainted)."""
+    tc = card["train_config"]
+    out = []
+    for folder in (*as_folders(tc["data"]), *as_folders(tc["heldout_data"])):
+        ids = verifier_manifest_ids(folder)
+        if not ids:
+            out.append(f"vista-mani data verifier --out {folder}  # (its manifest is not here)")
+            continue
+        apts = {i[: len("train_000")] for i in ids}
+        flags = [f"--out {folder}"]
+        if "train_000" in apts:
+            flags.append("--heldout")
+        flags += [f"--episode {int(ids[0].split('~')[0][-2:])}"]
+        flags += [f"--per-apartment {len(ids) // max(1, len(apts))}"]
+        if ids[0].endswith("~repaint"):
+            flags.append("--repaint")
+        out.append("vista-mani data verifier " + " ".join(flags))
+    return out
+
+
+def as_folders(value: str | list | tuple) -> tuple[str, ...]:
+    """A card's data field: one folder (cards written before several were allowed) or several."""
+    return (value,) if isinstance(value, str) else tuple(value)
+
+
+def verifier_manifest_ids(folder: str) -> list[str]:
+    try:
+        return list(json.loads((Path(folder) / "manifest.json").read_text())["episodes"])
+    except (OSError, ValueError, KeyError):
+        return []
+
+
+def verifier_replay_command(card: dict) -> str:
+    """:func:`replay_command` with the card's data folders."""
+    tc = card["train_config"]
+    data = " ".join(as_folders(tc["data"]))
+    held = " ".join(as_folders(tc["heldout_data"]))
+    return (
+        f"{replay_command('verifier', card)} --recolour {tc.get('recolour', 0.0)} "
+        f"--data {data} --heldout-data {held}"
+    )
+
+
 RESTART_LOSS_RISE = 1.05
 """A resumed run with a longer ``--steps`` stretches the cosine, so the learning rate jumps back up
 and the next evaluation's mean training loss rises; a rise by this factor marks a chunk boundary
@@ -160,11 +205,9 @@ def write_models_md(path: str | Path, res: dict) -> str:
     ver = _card("crop_verifier.json")
     if ver:
         lines += [
-            "vista-mani data verifier --out runs/verifier_data/train",
-            "vista-mani data verifier --out runs/verifier_data/heldout --heldout --episode 3 "
-            "--per-apartment 6",
+            *verifier_data_commands(ver),
             *verifier_selection_commands(ver),
-            replay_command("verifier", ver),
+            verifier_replay_command(ver),
         ]
     lines += [
         "vista-mani results imagination               # this page, the contact sheet",
