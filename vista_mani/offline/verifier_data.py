@@ -183,7 +183,8 @@ def load(folder: str | Path) -> dict[str, np.ndarray]:
 
 def load_many(folders: str | Path | tuple | list) -> tuple[dict[str, np.ndarray], list[str]]:
     """The crops of several data folders, concatenated, and the episode ids their ``episode``
-    field indexes (each folder's indices shifted past the previous folders' manifests)."""
+    field indexes (each folder's indices shifted past the previous folders' manifests); ``folder``
+    is each crop's folder index."""
     folders = [folders] if isinstance(folders, (str, Path)) else list(folders)
     if not folders:
         raise FileNotFoundError("no verifier data folder given")
@@ -196,6 +197,7 @@ def load_many(folders: str | Path | tuple | list) -> tuple[dict[str, np.ndarray]
         except (OSError, ValueError, KeyError) as e:
             raise FileNotFoundError(f"{manifest}: no episode list ({e!r})") from e
         d["episode"] = d["episode"].astype(np.int64) + len(names)
+        d["folder"] = np.full(len(d["y"]), len(datas), np.int16)
         datas.append(d)
         names += ids
     return {k: np.concatenate([d[k] for d in datas]) for k in datas[0]}, names

@@ -59,6 +59,7 @@ class TrainConfig:
     jitter: float = 0.1
     stop_pixels: int = 20
     recolour: float = 0.5
+    channels: tuple[int, ...] = cv.NetConfig().channels
     unseen_styles: tuple[str, ...] = ()
     selection_cards: tuple[str, ...] = ()
 
@@ -155,6 +156,22 @@ def selection_entry(path: str) -> dict:
     }
 
 
+def data_parts(data: dict, names: list[str], folders: tuple[str, ...]) -> list[dict]:
+    """Per training folder: its crop count and whether its apartments were repainted."""
+    out = []
+    for k, f in enumerate(folders):
+        inside = data["folder"] == k
+        eps = np.unique(data["episode"][inside])
+        out.append(
+            {
+                "folder": f,
+                "n": int(inside.sum()),
+                "repaint": bool(any(names[e].endswith("~repaint") for e in eps)),
+            }
+        )
+    return out
+
+
 def as_folders(value: str | tuple | list) -> tuple[str, ...]:
     """One folder or several, as a tuple (configs written before several were allowed name one)."""
     return (value,) if isinstance(value, str) else tuple(value)
@@ -177,7 +194,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
     unseen = None
     if cfg.unseen_styles:
         data, unseen = split_by_style(data, names, tuple(cfg.unseen_styles))
-    model = cv.CropVerifierNet(cv.NetConfig(classes=tuple(TARGET_CATEGORIES)))
+    net = cv.NetConfig(channels=tuple(cfg.channels), classes=tuple(TARGET_CATEGORIES))
+    model = cv.CropVerifierNet(net)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     loop = TrainLoop(cfg, work, model, opt, rng, higher_is_better=True)
     loop.start("verifier", resume=resume, progress=progress)
@@ -212,6 +230,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
         "data": {
             "manifest_hash": train_hash,
             "train": {"folders": list(cfg.data), "sha256_16": train_hash, "n": int(len(y))},
+            "parts": data_parts(data, names, cfg.data),
             "heldout": {
                 "folders": list(cfg.heldout_data),
                 "sha256_16": file_hash(cfg.heldout_data),
@@ -255,6 +274,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="share of crops whose background is recoloured",
     )
     p.add_argument(
+        "--channels",
+        type=int,
+        nargs="+",
+        default=list(d.channels),
+        help="the conv blocks' widths (the shipped card's are the default)",
+    )
+    p.add_argument(
         "--unseen-styles",
         nargs="*",
         default=list(d.unseen_styles),
@@ -278,6 +304,7 @@ def cli(args: argparse.Namespace) -> int:
             + ("stop_at", "threads", "time_limit_min", "recolour")
         },
         data=tuple(args.data),
+        channels=tuple(args.channels),
         heldout_data=tuple(args.heldout_data),
         unseen_styles=tuple(args.unseen_styles),
         selection_cards=tuple(args.selection_cards),

@@ -100,6 +100,7 @@ def verifier_replay_command(card: dict) -> str:
     return (
         f"{replay_command('verifier', card)} --recolour {tc.get('recolour', 0.0)} "
         f"--data {data} --heldout-data {held}"
+        + (f" --channels {' '.join(map(str, tc['channels']))}" if tc.get("channels") else "")
     )
 
 

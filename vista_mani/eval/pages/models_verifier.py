@@ -30,6 +30,7 @@ def verifier_section(card: dict) -> list[str]:
         f"{d.get('heldout', {}).get('n', 0):,} from the held-out train apartments (measurement and "
         "checkpoint selection), labelled from the ground-truth segmentation (true: >= 30 % of the "
         "component on the category; false: < 5 %).",
+        *parts_lines(d.get("parts") or []),
         "",
         f"Held-out train AUC, true detection vs false alarm: {format_number(m.get('auc_all'), 3)} "
         f"over all crops, {format_number(m.get('auc_stop_like'), 3)} over stop-like ones (>= "
@@ -87,3 +88,17 @@ def selection_lines(card: dict) -> list[str]:
             )
         )
     return [*lines, ""]
+
+
+def parts_lines(parts: list[dict]) -> list[str]:
+    """One sentence on the training folders when there are several (plain and repainted)."""
+    if len(parts) < 2:
+        return []
+    rp = sum(p["n"] for p in parts if p.get("repaint"))
+    return [
+        f"The training crops come from {len(parts)} data folders ("
+        + ", ".join(f"`{p['folder']}` {p['n']:,}" for p in parts)
+        + f"); {rp:,} of them from the `repaint` variant of their apartments (the same layout "
+        "and targets under colours no train style uses, the train-side proxy for val's unseen "
+        "palettes)."
+    ]
