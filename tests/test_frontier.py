@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -271,26 +270,8 @@ def test_a_start_in_a_narrow_gap_plans_with_the_tight_inflation():
     tight = PlannerConfig().tight_inflation
     step = FrontierExplorer().step(m, pose, ctx(pose))
     assert step.action is not None and step.frontier.kind == "frontier"
-    closed = PlannerConfig(tight_inflation=0.18)
-    assert FrontierExplorer(closed).step(m, pose, ctx(pose)).action is None
+    assert (
+        FrontierExplorer(PlannerConfig(tight_inflation=0.18)).step(m, pose, ctx(pose)).action
+        is None
+    )
     assert tight < PlannerConfig().inflation
-
-
-def test_a_pocket_the_tight_inflation_closes_opens_with_the_escape_inflation():
-    """A passage whose clearance on the map is 0.10 m (a start pocket on held-out train): the
-    tight inflation (0.12 m) closes it too, so without the escape level the explorer has nothing
-    to do; after a whole turn on the spot with the escape level (the map's obstacle cells alone)
-    the agent drives out to the frontier."""
-    walls = [(-2.0, 0.1, 2.0, 1.5), (-2.0, -1.5, 2.0, -0.1), (-3.5, -1.5, -2.0, 1.5)]
-    m = hand_map(free_rects=[(-2.0, -0.1, 3.0, 0.1)], wall_rects=walls)
-    grid = PlanGrid(m, replace(PlannerConfig(), inflation=PlannerConfig().tight_inflation))
-    across = grid.cells_of(np.array([[-1.0, y] for y in np.arange(-0.1, 0.101, 0.05)]))
-    assert not grid.clear[across[:, 0], across[:, 1]].any()
-    pose = Pose2D(-1.0, 0.0, 0.0)
-    m.mark_visited((pose.x, pose.y))
-    after = PlannerConfig().escape_after
-    assert FrontierExplorer().step(m, pose, ctx(pose), idle=after - 1).action is None
-    step = FrontierExplorer().step(m, pose, ctx(pose), idle=after)  # a whole turn found nothing
-    assert step.action is not None and step.frontier.kind == "frontier"
-    no_escape = PlannerConfig(escape_inflation=PlannerConfig().tight_inflation)
-    assert FrontierExplorer(no_escape).step(m, pose, ctx(pose), idle=after).action is None

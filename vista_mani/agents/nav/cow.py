@@ -476,9 +476,9 @@ class CowPolicy(BasePolicy):
             occupancy=self.map,
             observation=obs,
         )
-        scored = self.t >= self._explore_until
-        step = self.explorer.step(self.map, pose, ctx, scored=scored, idle=self._idle_turns)
-        if step.action is None:  # nothing left (or reachable): look around, retry excluded ones
+        step = self.explorer.step(self.map, pose, ctx, scored=self.t >= self._explore_until)
+        if step.action is None:
+            # nothing left to explore (or reachable): look around, then retry excluded frontiers
             self._idle_turns += 1
             if self._idle_turns % 12 == 0:
                 self.explorer.reset()

@@ -13,8 +13,7 @@
   :func:`vista_mani.agents.nav.planning.choose_action`. Once no frontier is left (small ones and
   pockets included), it revisits places far from the agent's trail (:func:`find_revisits`, scored
   like frontiers), and when even those are out of reach it plans once more with the tight
-  inflation, and after a whole turn on the spot with none: turning on the spot for the rest of
-  the episode finds nothing new.
+  inflation: turning on the spot for the rest of the episode finds nothing new.
 """
 
 from __future__ import annotations
@@ -312,24 +311,16 @@ class FrontierExplorer:
         self.current = None
 
     def _targets(
-        self,
-        occ: OccupancyMap,
-        pose: Pose2D,
-        fields: list[tuple[PlanGrid, np.ndarray]],
-        escape: bool = False,
+        self, occ: OccupancyMap, pose: Pose2D, fields: list[tuple[PlanGrid, np.ndarray]]
     ) -> tuple[PlanGrid | None, list[Frontier]]:
         """The grid and the places to go, in the order of the last resorts: frontiers, small
-        frontiers and pockets, revisits; then the same with the tight inflation, then with the escape
-        inflation (the map's obstacle cells alone) when ``escape``. ``fields`` caches
+        frontiers and pockets, revisits; then the same with the tight inflation. ``fields`` caches
         each inflation's grid and travel field from the agent for one step (the map and the pose
         do not change between its attempts; only the exclusions do)."""
         cfg = self.config
         ex, r = self.excluded, cfg.frontier_reach
-        levels = [cfg]
-        for inflation in (cfg.tight_inflation, cfg.escape_inflation if escape else math.inf):
-            if inflation < levels[-1].inflation:
-                levels.append(replace(cfg, inflation=inflation))
-        for k, c in enumerate(levels):
+        tight = replace(cfg, inflation=min(cfg.inflation, cfg.tight_inflation))
+        for k, c in enumerate((cfg, tight) if tight.inflation < cfg.inflation else (cfg,)):
             if k == len(fields):
                 grid = PlanGrid(occ, c)
                 fields.append((grid, grid.field_from_xy((pose.x, pose.y))))
@@ -344,23 +335,15 @@ class FrontierExplorer:
         return None, []
 
     def step(
-        self,
-        occ: OccupancyMap,
-        pose: Pose2D,
-        context: FrontierContext,
-        scored: bool = True,
-        idle: int = 0,
+        self, occ: OccupancyMap, pose: Pose2D, context: FrontierContext, scored: bool = True
     ) -> ExploreStep:
         """The next action; ``scored=False`` leaves the scorer out (default order, hysteresis):
-        the way out of a scorer whose choice flips back and forth with the view. ``idle``: the
-        steps the caller has turned on the spot because nothing was reachable (from
-        ``escape_after`` on, the escape inflation is tried last)."""
-        escape = idle >= self.config.escape_after
+        the way out of a scorer whose choice flips back and forth with the view."""
         cfg = self.config
         scorer = self.scorer if scored else None
         fields: list[tuple[PlanGrid, np.ndarray]] = []
         for _attempt in range(4):
-            grid, frontiers = self._targets(occ, pose, fields, escape)
+            grid, frontiers = self._targets(occ, pose, fields)
             if grid is None:
                 return ExploreStep(None, None, 0)
             ranked = apply_scorer(frontiers, scorer, context)

@@ -63,14 +63,6 @@ class PlannerConfig:
     """The inflation of the last resort when nothing is reachable with ``inflation``: a start
     between furniture whose clearance (~0.2 m) a 5 cm map only just resolves (the inflated band
     closes the passage) would otherwise leave the agent turning on the spot."""
-    escape_inflation: float = 0.0
-    """The very last resort, once a whole turn on the spot (``escape_after`` steps) found nothing
-    reachable with ``tight_inflation`` either: the map's obstacle cells alone. On held-out train a
-    start pocket stayed closed at 0.12 m and opened at 0.03 m (the agent had turned on the spot
-    for 224 steps); a move the map allows but the world blocks then marks the map where it was
-    wrong. Shorter idle spells (1-9 steps on held-out train) end by themselves as the turning
-    agent maps more, so they do not use it."""
-    escape_after: int = 12
     step_size: float = 0.25
     rotate_deg: float = 30.0
     astar_expansions: int = 3000
