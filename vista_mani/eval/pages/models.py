@@ -48,14 +48,19 @@ def replay_command(subcommand: str, card: dict) -> str:
 def verifier_selection_commands(card: dict) -> list[str]:
     """The cross-style runs whose cards chose the verifier's ``recolour`` share (its
     ``recolour_selection``), one ``vista-mani train verifier`` line each."""
-    sel, tc = card.get("recolour_selection") or [], card["train_config"]
-    return [
-        f"vista-mani train verifier --steps {tc['steps']} --threads {tc['threads']} "
-        f"--time-limit-min 0 --recolour {e['recolour']} --unseen-styles "
-        f"{' '.join(e['unseen_styles'])} --out {Path(e['card']).with_suffix('.pt')} "
-        f"--work runs/verifier_style_check/work_{e['recolour']}"
-        for e in sel
-    ]
+    sel, out = card.get("recolour_selection") or [], []
+    for e in sel:
+        try:  # the cross-style run's own schedule (it may differ from the shipped one's)
+            tc = json.loads(Path(e["card"]).read_text())["train_config"]
+        except (OSError, ValueError, KeyError):
+            tc = card["train_config"]
+        out.append(
+            f"vista-mani train verifier --steps {tc['steps']} --threads {tc['threads']} "
+            f"--time-limit-min 0 --recolour {e['recolour']} --unseen-styles "
+            f"{' '.join(e['unseen_styles'])} --out {Path(e['card']).with_suffix('.pt')} "
+            f"--work runs/verifier_style_check/work_{e['recolour']}"
+        )
+    return out
 
 
 def verifier_data_commands(card: dict) -> list[str]:
