@@ -51,9 +51,10 @@ def verifier_selection_commands(card: dict) -> list[str]:
     sel, out = card.get("recolour_selection") or [], []
     for e in sel:
         try:  # the cross-style run's own schedule (it may differ from the shipped one's)
-            tc = json.loads(Path(e["card"]).read_text())["train_config"]
+            own = json.loads(Path(e["card"]).read_text())["train_config"]
         except (OSError, ValueError, KeyError):
-            tc = card["train_config"]
+            own = {}
+        tc = card["train_config"] | {k: own[k] for k in ("steps", "threads") if k in own}
         out.append(
             f"vista-mani train verifier --steps {tc['steps']} --threads {tc['threads']} "
             f"--time-limit-min 0 --recolour {e['recolour']} --unseen-styles "
