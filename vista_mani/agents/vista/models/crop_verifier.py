@@ -13,8 +13,7 @@ Two backends share :class:`Verifier`'s one method, :meth:`Verifier.score`:
 
 * ``learned`` (embedded default): :class:`CropVerifierNet`, a small CNN trained from scratch on
   crops of the localizer's own detections along CoW's trajectories in train apartments (the held-out
-  ones excluded; a third of the crops from their ``repaint`` variant, whose colours no train style
-  uses), labelled from the ground-truth segmentation (:mod:`vista_mani.offline.verifier_data`,
+  ones excluded), labelled from the ground-truth segmentation (:mod:`vista_mani.offline.verifier_data`,
   :mod:`vista_mani.offline.verifier_train`). fp16 weights in ``data/models/crop_verifier.pt``.
 * ``clip`` (a real pretrained model from a local directory): zero-shot CLIP over the crop, the goal
   noun against the other categories and room surfaces (:class:`ClipVerifier`).
