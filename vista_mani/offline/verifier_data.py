@@ -12,8 +12,9 @@ Apartments: ``--heldout`` the trainers' held-out train apartments (train_000, 01
 other train apartments; ``--episode K`` the K-th episode of each (apartment, category) pair,
 ``--per-apartment`` categories per apartment; ``--repaint`` the same episodes in the ``repaint``
 variant of their apartments (:mod:`vista_mani.envs.scenes.repaint`: unseen colours around the same
-targets, so the verifier learns crops whose surroundings no train style paints). Resumable: episodes are written in chunks of
-``--chunk`` (``<out>/chunk_NNN.npz``) and a rerun skips the chunks already there.
+targets, so the verifier learns crops whose surroundings no train style paints). Resumable:
+episodes are written in chunks of ``--chunk`` (``<out>/chunk_NNN.npz``) and a rerun skips the
+chunks already there.
 
     vista-mani data verifier --out runs/verifier_data/train [--heldout] [--episode 2] [--repaint]
 """
@@ -181,11 +182,17 @@ def load(folder: str | Path) -> dict[str, np.ndarray]:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0].files}
 
 
+def as_folders(value: str | Path | tuple | list) -> tuple[str, ...]:
+    """One data folder or several, as a tuple (configs written before several were allowed name
+    one)."""
+    return (str(value),) if isinstance(value, (str, Path)) else tuple(str(v) for v in value)
+
+
 def load_many(folders: str | Path | tuple | list) -> tuple[dict[str, np.ndarray], list[str]]:
     """The crops of several data folders, concatenated, and the episode ids their ``episode``
     field indexes (each folder's indices shifted past the previous folders' manifests); ``folder``
     is each crop's folder index."""
-    folders = [folders] if isinstance(folders, (str, Path)) else list(folders)
+    folders = as_folders(folders)
     if not folders:
         raise FileNotFoundError("no verifier data folder given")
     datas, names = [], []

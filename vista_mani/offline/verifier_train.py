@@ -3,7 +3,8 @@
 Writes ``data/models/crop_verifier.pt`` (fp16) with its card ``crop_verifier.json`` (config, data
 hashes, training history, the held-out measurements). Data: ``vista-mani data verifier`` folders,
 ``--data`` (one or more) from the train apartments and ``--heldout-data`` (one or more) from the
-held-out train apartments (:mod:`.verifier_data`), plain and ``--repaint``-ed. ``--resume`` continues ``<work>/checkpoint.pt`` bit-exactly.
+held-out train apartments (:mod:`.verifier_data`), plain and ``--repaint``-ed. ``--resume``
+continues ``<work>/checkpoint.pt`` bit-exactly.
 
 Training: BCE with the positives down-weighted to the negatives' total (false alarms are the rarer,
 costlier class), AdamW with the shared warm-up + cosine schedule (:class:`.train_loop.TrainLoop`),
@@ -34,7 +35,7 @@ import torch.nn.functional as F
 from vista_mani.agents.vista.models import crop_verifier as cv
 from vista_mani.offline.paf_verification import auc
 from vista_mani.offline.train_loop import TrainLoop, start_run
-from vista_mani.offline.verifier_data import load_many
+from vista_mani.offline.verifier_data import as_folders, load_many
 
 
 @dataclass(frozen=True)
@@ -170,11 +171,6 @@ def data_parts(data: dict, names: list[str], folders: tuple[str, ...]) -> list[d
             }
         )
     return out
-
-
-def as_folders(value: str | tuple | list) -> tuple[str, ...]:
-    """One folder or several, as a tuple (configs written before several were allowed name one)."""
-    return (value,) if isinstance(value, str) else tuple(value)
 
 
 def file_hash(folders: str | tuple | list) -> str:

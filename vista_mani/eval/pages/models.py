@@ -87,7 +87,9 @@ def verifier_data_commands(card: dict) -> list[str]:
 
 
 def as_folders(value: str | list | tuple) -> tuple[str, ...]:
-    """A card's data field: one folder (cards written before several were allowed) or several."""
+    """A card's data field: one folder (cards written before several were allowed) or several.
+    (The trainer's twin is :func:`vista_mani.offline.verifier_data.as_folders`; pages may not
+    import ``offline``.)"""
     return (value,) if isinstance(value, str) else tuple(value)
 
 

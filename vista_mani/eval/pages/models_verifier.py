@@ -46,7 +46,7 @@ def verifier_section(card: dict) -> list[str]:
                 [t, format_number(100 * k["true_kept"], 1), format_number(100 * k["false_kept"], 1)]
             )
         )
-    return [*lines, "", *checkpoint_lines(card.get("selection") or {}), *selection_lines(card)]
+    return [*lines, "", *selection_lines(card)]
 
 
 def selection_lines(card: dict) -> list[str]:
@@ -102,22 +102,3 @@ def parts_lines(parts: list[dict]) -> list[str]:
         "and targets under colours no train style uses, the train-side proxy for val's unseen "
         "palettes)."
     ]
-
-
-def checkpoint_lines(sel: dict) -> list[str]:
-    """How the shipped verifier was chosen over the one before it (card ``selection``)."""
-    if not sel:
-        return []
-    prev, this = sel.get("previous", {}), sel.get("this", {})
-    lines = [
-        f"Why these weights (chosen on {sel.get('chosen_on', 'held-out train')}): stop-like AUC "
-        f"on the held-out apartments {format_number(prev.get('auc_stop_like_heldout_plain'), 3)} "
-        f"-> {format_number(this.get('auc_stop_like_heldout_plain'), 3)} unpainted and "
-        f"{format_number(prev.get('auc_stop_like_heldout_repaint'), 3)} -> "
-        f"{format_number(this.get('auc_stop_like_heldout_repaint'), 3)} repainted, against the "
-        f"verifier before ({prev.get('data', '?')}, {prev.get('steps', '?')} steps)."
-    ]
-    for key, label in (("wider_net", "A wider net"), ("closed_loop", "Closed loop")):
-        if sel.get(key):
-            lines.append(f"{label}: {sel[key]}.")
-    return [" ".join(lines), ""]
