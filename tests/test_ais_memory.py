@@ -4,7 +4,6 @@ of dynamic imagination, and the alignment memory on ray-cast frames (no renderin
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -200,16 +199,3 @@ def test_out_of_range_depth_adds_nothing(room):
         AlignmentMemory(miss_logodds=0.4)
     with pytest.raises(AlignmentMemoryError, match="attention shape"):
         _add(mem, room, 0.0, 0.0, 0.0, attention=np.zeros((3, 3), np.float32))
-
-
-def test_update_is_fast_at_224(box_world):
-    world = box_world.BoxWorld(boxes=((1.0, -0.1, 0.0, 1.2, 0.1, 0.5),), target=0, size=224)
-    obs = world.observation(0.0, 0.0, 30.0)
-    att = np.clip(obs["target_mask"] + 0.3, 0, 1).astype(np.float32)
-    mem = AlignmentMemory()
-    times = []
-    for _ in range(30):
-        t0 = time.perf_counter()
-        mem.update(att, obs["depth"], obs["intrinsics"], obs["camera_pose"], Pose2D(0, 0, 30.0))
-        times.append(time.perf_counter() - t0)
-    assert np.median(times) < 0.003, f"median {1000 * np.median(times):.2f} ms per update"

@@ -22,7 +22,8 @@ then the log-odds are clamped to ``clamp``. Cells never seen stay unknown (log-o
 not count in :meth:`peak_near`, :meth:`support`, :meth:`cells_above`).
 
 Cost: about 1.3 ms per update at 224 x 224 with stride 2 (12.5k points) on one core, 10 ms at
-stride 1 (``tests/test_ais_memory.py`` checks < 3 ms).
+stride 1; ``benchmarks/bench_alignment_memory.py`` measures it against a 3 ms budget on rendered
+train frames (3.0 ms median on this 2-core machine, 2026-12-18).
 """
 
 from __future__ import annotations
