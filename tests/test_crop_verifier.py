@@ -109,6 +109,28 @@ class _FixedVerifier(cv.Verifier):
         return np.full(len(crops), self.p)
 
 
+class _RedVerifier(_FixedVerifier):
+    """p(goal) = the red share of the crop's masked pixels: tells the two components apart."""
+
+    def score_crops(self, crops, category):
+        m = crops[..., 3] > 127
+        return np.array(
+            [float((c[..., 0][mm] > 127).mean()) for c, mm in zip(crops, m, strict=True)]
+        )
+
+
+def test_the_verifier_scores_the_component_of_the_instance_not_the_largest():
+    rgb = np.zeros((64, 64, 3), np.uint8)
+    rgb[10:20, 30:50] = (200, 10, 10)  # the largest component: red
+    rgb[40:44, 5:9] = (10, 10, 200)  # the small one: blue
+    v = _RedVerifier(0.0)
+    assert v.score(rgb, _mask(), "Mug") == 1.0  # no instance pixels given: the largest
+    small = np.argwhere(_mask()[36:48, 0:12]) + (36, 0)  # the instance's pixels: the small one
+    assert v.score(rgb, _mask(), "Mug", small) == 0.0
+    assert v.score(rgb, _mask(), "Mug", np.array([[61, 61]])) == 1.0  # in no component: largest
+    assert v.score(rgb, _mask(), "Mug", np.zeros((0, 2), np.int64)) == 1.0
+
+
 def test_a_doubting_verifier_keeps_the_agent_from_stopping(box_world, run_episode, vista_models):
     pytest.importorskip("diffusers")
     from test_vista_agent import _FixedFilter

@@ -49,6 +49,15 @@ def test_negative_evidence_removes_a_spurious_detection(room):
     assert len(g.instances) == 1 and g.instances[0].centroid[0] == pytest.approx(1.05, abs=0.1)
 
 
+def test_frame_evidence_keeps_the_image_pixel_of_every_point(room):
+    """The agent's verifier crops the detected component an instance owns: the pixels must match."""
+    g = GoalMap()
+    ev = _frame(g, room, 0.0, 0.0, 90.0, mask=_patch(room))
+    assert ev.pixel_rc.shape == (len(ev.points), 2) == (100, 2)
+    assert set(map(tuple, ev.pixel_rc)) == set(map(tuple, np.argwhere(_patch(room))))
+    assert np.all(ev.owner == g.candidates()[0].id)
+
+
 def test_floor_under_a_table_does_not_erase_what_stands_on_it(box_world):
     # a table top (0.70-0.75 m, floating: its legs do not matter here) with the target on it
     w = box_world.BoxWorld(

@@ -181,9 +181,8 @@ class GoalInstance:
 class FrameEvidence:
     """What one frame saw: ``points`` (N, 3) the map points of the detected pixels (in the height
     band and range), ``owner`` (N,) the instance id each landed in (0 = none or rejected),
-    ``pixels`` the frame's detected pixels with depth, ``nearest`` the horizontal distance from the
-    agent to the nearest detected point (inf without any), per-instance pixel counts and nearest
-    distances."""
+    ``pixels`` the frame's detected pixels with depth, ``nearest`` the distance to the nearest
+    detected point (inf: none), per-instance counts, nearest distances, ``pixel_rc`` (N, 2) rows/cols."""
 
     points: np.ndarray
     owner: np.ndarray
@@ -192,6 +191,7 @@ class FrameEvidence:
     instance_pixels: dict[int, int]
     instance_nearest: dict[int, float]
     instance_share: dict[int, float]
+    pixel_rc: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
 
 
 def _gather(keys: np.ndarray, values: np.ndarray, query: np.ndarray, default: float) -> np.ndarray:
@@ -346,20 +346,20 @@ class GoalMap:
         cam = np.array(vp[:2])
         detected = (rel >= threshold) & (depth > 0)
         n_pixels = int(np.count_nonzero(detected))
-        pts, conf = np.zeros((0, 3)), np.zeros(0)
+        pts, conf, pix = np.zeros((0, 3)), np.zeros(0), np.zeros((0, 2), np.int64)
         if n_pixels >= max(1, cfg.min_frame_pixels):
             body, pix = backproject(depth, intrinsics, T, stride=1, mask=detected)
             pts = body_to_map(body, pose)
             conf = rel[pix[:, 0], pix[:, 1]].astype(np.float64)
             keep = self._in_band(pts, cam)
-            pts, conf = pts[keep], conf[keep]
+            pts, conf, pix = pts[keep], conf[keep], pix[keep]
         body, _ = backproject(depth, intrinsics, T, stride=cfg.pixel_stride)
         seen = body_to_map(body, pose)
         seen = seen[self._in_band(seen, cam)]
         self._integrate(pts, conf, seen, cam)
         self._count_rejected_hits(pts, pose, vp)
         label_of = self._track(step)
-        return self._evidence(pts, label_of, n_pixels, pose, vp, step)
+        return self._evidence(pts, label_of, n_pixels, pose, vp, step, pix)
 
     def _in_band(self, pts: np.ndarray, cam: np.ndarray) -> np.ndarray:
         cfg = self.config
@@ -562,7 +562,7 @@ class GoalMap:
         inst = self._instances.setdefault(iid, GoalInstance(iid, cells, xy, centroid, peak, step))
         inst.cells, inst.xy, inst.peak, inst.centroid = cells, xy, peak, centroid
 
-    def _evidence(self, pts, ids, n_pixels, pose, vp, step) -> FrameEvidence:
+    def _evidence(self, pts, ids, n_pixels, pose, vp, step, pix) -> FrameEvidence:
         """Per-instance counts of this frame's detected points; frames seen, viewpoints, states."""
         cfg = self.config
         owner = np.zeros(len(pts), dtype=np.int64)
@@ -597,4 +597,4 @@ class GoalMap:
             if inst.frames_seen >= need:
                 inst.state = CONFIRMED if inst.state == CANDIDATE else inst.state
         nearest_all = float(dist.min()) if len(dist) else math.inf
-        return FrameEvidence(pts, owner, n_pixels, nearest_all, counts, nearest, share)
+        return FrameEvidence(pts, owner, n_pixels, nearest_all, counts, nearest, share, pix)

@@ -337,13 +337,13 @@ class VistaPolicy(CowPolicy):
             return -1.0
         return filter_agreement(self._attention, det, self.alignment.threshold)
 
-    def _verified(self, obs_rgb: np.ndarray | None) -> float:
-        """The crop verifier's p(goal) for the largest detected component of this frame; -1 when
-        there is no verifier, no category (routes) or no component."""
+    def _verified(self, obs_rgb: np.ndarray | None, inst_id: int, ev: FrameEvidence) -> float:
+        """The crop verifier's p(goal) for the instance's detected component (-1: none, no verifier)."""
         if self.verifier is None or self.category is None or obs_rgb is None:
             return -1.0
+        own = ev.pixel_rc[ev.owner == inst_id]
         mask = self._evidence >= self.threshold
-        p = self.timer.run("verifier", self.verifier.score, obs_rgb, mask, self.category)
+        p = self.timer.run("verifier", self.verifier.score, obs_rgb, mask, self.category, own)
         return -1.0 if p is None else float(p)
 
     def _memory_support(self, inst: GoalInstance) -> float:
@@ -398,7 +398,7 @@ class VistaPolicy(CowPolicy):
         if inst is None:
             return None
         agree, mem = self._agreement(), self._memory_support(inst)
-        verifier = self._verified(self._rgb8)
+        verifier = self._verified(self._rgb8, inst.id, evidence)
         dist = float(evidence.instance_nearest.get(inst.id, inst.distance(pose)))
         attempts = self._closer.get(inst.id, 0)
         stop = Candidate(

@@ -158,14 +158,23 @@ class Verifier:
     def score_crops(self, crops: np.ndarray, category: str) -> np.ndarray:
         raise NotImplementedError
 
-    def score(self, rgb: np.ndarray, mask: np.ndarray, category: str) -> float | None:
-        """The verifier's probability for the largest detected component of ``mask`` (None when
-        no component is large enough or the category is unknown)."""
+    def score(
+        self, rgb: np.ndarray, mask: np.ndarray, category: str, prefer: np.ndarray | None = None
+    ) -> float | None:
+        """The verifier's probability for one detected component of ``mask``: the one holding most
+        of the ``prefer`` pixels ((N, 2) rows and columns: the instance being verified), else the
+        largest (None when no component is large enough or the category is unknown). Why: a frame
+        may show a lookalike beside the goal, and the component scored must be the one stopped at."""
         if not self.knows(category):
             return None
         comps = components(mask, self.crop_config.min_pixels)
         if not comps:
             return None
+        if prefer is not None and len(prefer):
+            own = np.zeros(np.shape(mask), dtype=bool)
+            own[prefer[:, 0], prefer[:, 1]] = True
+            held = [int(np.count_nonzero(own[c[0]][c[1]])) for c in comps]
+            comps = [comps[int(np.argmax(held))]] if max(held) > 0 else comps
         sl, comp = comps[0]
         x = crop(rgb, sl, comp, self.crop_config)[None]
         return float(self.score_crops(x, category)[0])
