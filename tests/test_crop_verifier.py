@@ -3,6 +3,8 @@ its effect on the agent's Stop."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -309,3 +311,31 @@ def test_the_models_page_rebuilds_each_verifier_data_command_from_its_folder(tmp
     assert f"--data {tmp_path / 'rp'} --heldout-data {tmp_path / 'held'}" in (
         verifier_replay_command(card)
     )
+
+
+def test_the_data_command_travels_from_the_manifest_to_the_card_and_the_page(tmp_path):
+    """A clean checkout has no data folders: the page prints the command the card recorded."""
+    import argparse
+
+    from vista_mani.eval.pages.models import verifier_data_commands
+    from vista_mani.offline.verifier_data import data_command
+    from vista_mani.offline.verifier_train import data_commands
+
+    args = argparse.Namespace(
+        out=str(tmp_path / "rp"), heldout=False, episode=4, per_apartment=2, repaint=True
+    )
+    line = data_command(args)
+    assert (
+        line == f"vista-mani data verifier --out {args.out} --episode 4 --per-apartment 2 --repaint"
+    )
+    (tmp_path / "rp").mkdir()
+    (tmp_path / "rp" / "manifest.json").write_text(json.dumps({"command": line}))
+    recorded = data_commands((args.out, str(tmp_path / "gone")))
+    assert recorded == {args.out: line}  # a folder without a manifest is left out
+    tc = {"data": [args.out], "heldout_data": str(tmp_path / "gone")}
+    card = {"train_config": tc, "data": {"commands": recorded}}
+    (tmp_path / "rp" / "manifest.json").unlink()  # the page no longer needs the folder
+    assert verifier_data_commands(card) == [
+        line,
+        f"vista-mani data verifier --out {tmp_path / 'gone'}  # (its manifest is not here)",
+    ]

@@ -219,6 +219,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--repaint", action="store_true", help="the episodes' repainted apartments")
 
 
+def data_command(args: argparse.Namespace) -> str:
+    """The command line that makes this folder (the trainer copies it into the model card, so the
+    models page can print it on a checkout without the folder)."""
+    flags = [f"--out {args.out}"] + (["--heldout"] if args.heldout else [])
+    flags += [f"--episode {args.episode}", f"--per-apartment {args.per_apartment}"]
+    return "vista-mani data verifier " + " ".join(flags + (["--repaint"] if args.repaint else []))
+
+
 def cli(args: argparse.Namespace) -> int:
     ids = episode_ids(args.heldout, args.per_apartment, args.episode)
     out = Path(args.out)
@@ -233,6 +241,7 @@ def cli(args: argparse.Namespace) -> int:
         "agent": "cow + learned localizer",
         "labels": {"true_share": TRUE_SHARE, "false_share": FALSE_SHARE},
         "frame_every": FRAME_EVERY,
+        "command": data_command(args),
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     run_episodes(ids, out, args.chunk, cfg, repaint=args.repaint)

@@ -173,6 +173,18 @@ def data_parts(data: dict, names: list[str], folders: tuple[str, ...]) -> list[d
     return out
 
 
+def data_commands(folders: tuple[str, ...]) -> dict[str, str]:
+    """Folder -> the ``vista-mani data verifier`` line its manifest records (folders made before
+    manifests kept it are left out)."""
+    out = {}
+    for f in folders:
+        try:
+            out[f] = str(json.loads((Path(f) / "manifest.json").read_text())["command"])
+        except (OSError, ValueError, KeyError):
+            continue
+    return out
+
+
 def file_hash(folders: str | tuple | list) -> str:
     h = hashlib.sha256()
     for folder in as_folders(folders):
@@ -227,6 +239,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> dict
             "manifest_hash": train_hash,
             "train": {"folders": list(cfg.data), "sha256_16": train_hash, "n": int(len(y))},
             "parts": data_parts(data, names, cfg.data),
+            "commands": data_commands((*cfg.data, *cfg.heldout_data)),
             "heldout": {
                 "folders": list(cfg.heldout_data),
                 "sha256_16": file_hash(cfg.heldout_data),

@@ -65,11 +65,16 @@ def verifier_selection_commands(card: dict) -> list[str]:
 
 
 def verifier_data_commands(card: dict) -> list[str]:
-    """The ``vista-mani data verifier`` line of each data folder the verifier card names, rebuilt
-    from the folder's episode ids (category count, episode index, held-out, repainted)."""
+    """The ``vista-mani data verifier`` line of each data folder the verifier card names: the one
+    the card recorded, else rebuilt from the folder's episode ids (category count, episode index,
+    held-out, repainted)."""
     tc = card["train_config"]
+    recorded = (card.get("data") or {}).get("commands") or {}
     out = []
     for folder in (*as_folders(tc["data"]), *as_folders(tc["heldout_data"])):
+        if folder in recorded:
+            out.append(recorded[folder])
+            continue
         ids = verifier_manifest_ids(folder)
         if not ids:
             out.append(f"vista-mani data verifier --out {folder}  # (its manifest is not here)")

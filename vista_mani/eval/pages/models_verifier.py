@@ -19,8 +19,9 @@ def verifier_section(card: dict) -> list[str]:
         "calling another target category the goal at 0.5-0.9 m, with the goal class the arg-max "
         "of nearly every detected pixel, and the filter's agreement was 0 at true stops as often "
         "as at false ones. The verifier looks at the detection's crop at the observation's full "
-        "resolution (224 px, where the localizer sees 112): a square around the largest detected "
-        "component, 48x48 RGB plus the component's mask, and the goal category as an embedding; "
+        "resolution (224 px, where the localizer sees 112): a square around the detected component "
+        "that holds the pixels of the instance being stopped at (the largest one when none does), "
+        "48x48 RGB plus the component's mask, and the goal category as an embedding; "
         f"{card.get('parameters', 0):,} parameters, fp16. Adaptation to a small CPU model: the "
         "seed's VLM verification becomes this classifier plus the rules of stage 2 (accept, look "
         "closer, reject).",
