@@ -226,8 +226,8 @@ VAL_INFORMED = [
     "fresh held-out check (`--episode 6`, 72 episodes) tied (94.4 both, SPL 60.6 against 62.9), "
     "and the gate was dropped. Both val runs had been seen before that choice. CoW with the "
     "same zoom (`localizer=learned_zoom`, `runs/h14/val_cow_zoom`): SR 77.2, SPL 52.1, -0.6 [-6.1, +4.4] against CoW without it (timeouts 19 -> 8, wrong-place stops 20 -> 33): the zoom alone does not help CoW; VISTA's stage-2 verification is what turns its extra detections into successes (VISTA minus this CoW: +5.0 [+0.0, +10.6]);",
-    "- issue 14, commits 8f9bac8-7a11215 (2026-12-18); **the VISTA rows on this page are at "
-    "7a11215**. The change followed held-out train failure records (`runs/h14/rp144_vista_zoom`, "
+    "- issue 14, commits 8f9bac8-7a11215 (2026-12-18); the VISTA rows were at 7a11215 until "
+    "ac66d3e (below). The change followed held-out train failure records (`runs/h14/rp144_vista_zoom`, "
     "`runs/h14/pl72_nogate`; the same listing printed 347d10b's val wrong-place stops beside "
     "them, and nothing was chosen from those), where 4 of VISTA's 15 "
     "wrong-place stops were 0.03-0.26 m short of a winning cell: the goal map verified a mask "
@@ -256,6 +256,16 @@ VAL_INFORMED = [
     "tried there and dropped, with no val run: planning with no inflation after a whole turn on "
     "one spot with nothing reachable (an agent boxed in by its own map, 144-224 steps in 3 "
     "held-out episodes) won none of the 3 (75d7b4a, reverted in be975c7);",
+    "- issue 14, commits e53054e-ac66d3e (2026-12-18), after the val rows of 7a11215; **the "
+    "VISTA rows on this page are at ac66d3e**, CoW's too (its code did not change). No val run "
+    "informed it. Stage 2's crop verifier scored the frame's largest detected component, which "
+    "need not be the instance being stopped at; it now scores the component that holds that "
+    "instance's pixels (the largest when none does). On the 144 held-out train episodes of "
+    "`heldout --per-apartment 12 --episode 9` (72 unpainted, 72 `--repaint`) no trajectory "
+    "changed, and the val rows have the same SR, SPL, NE and TL as at 7a11215. Also tried on "
+    "those 144 and dropped, with no val run: the localizer's evidence threshold 0.4 instead of "
+    "the calibrated 0.5 (more detections for the verifier to sort) changed 73 trajectories, won "
+    "7 and lost 9 (SR 94.4 -> 93.1, 87.5 -> 86.1; timeouts 6 -> 4, wrong-place stops 7 -> 11);",
     "- issue 15 (routes): no val run informed it. The issue's own val_unseen numbers (search for "
     "the stopping landmark alone) motivated route following; its constants were chosen on the "
     "first 24 TRAIN routes, the parser on train instructions (a held-out-phrasing proxy built "
