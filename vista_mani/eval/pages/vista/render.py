@@ -262,7 +262,11 @@ VAL_INFORMED = [
     "need not be the instance being stopped at; it now scores the component that holds that "
     "instance's pixels (the largest when none does). On the 144 held-out train episodes of "
     "`heldout --per-apartment 12 --episode 9` (72 unpainted, 72 `--repaint`) no trajectory "
-    "changed, and the val rows have the same SR, SPL, NE and TL as at 7a11215. Also tried on "
+    "changed; the val rows have the same SR, SPL, NE and TL as at 7a11215 and the ablations the "
+    "same changed-trajectory counts, but the val run took 14,089 decisions against 14,092, so at "
+    "least one val trajectory is shorter (the 7a11215 run was not at hand to pair; 8.84 "
+    "decisions/s against 9.34 is noise from the other work on this machine; the change adds no "
+    "model pass). Also tried on "
     "those 144 and dropped, with no val run: the localizer's evidence threshold 0.4 instead of "
     "the calibrated 0.5 (more detections for the verifier to sort) changed 73 trajectories, won "
     "7 and lost 9 (SR 94.4 -> 93.1, 87.5 -> 86.1; timeouts 6 -> 4, wrong-place stops 7 -> 11);",
