@@ -222,9 +222,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def data_command(args: argparse.Namespace) -> str:
     """The command line that makes this folder (the trainer copies it into the model card, so the
     models page can print it on a checkout without the folder)."""
-    flags = [f"--out {args.out}"] + (["--heldout"] if args.heldout else [])
-    flags += [f"--episode {args.episode}", f"--per-apartment {args.per_apartment}"]
-    return "vista-mani data verifier " + " ".join(flags + (["--repaint"] if args.repaint else []))
+    from vista_mani.eval.pages.models import verifier_data_command
+
+    return verifier_data_command(
+        args.out, args.heldout, args.episode, args.per_apartment, args.repaint
+    )
 
 
 def cli(args: argparse.Namespace) -> int:

@@ -181,8 +181,8 @@ class GoalInstance:
 class FrameEvidence:
     """What one frame saw: ``points`` (N, 3) the map points of the detected pixels (in the height
     band and range), ``owner`` (N,) the instance id each landed in (0 = none or rejected),
-    ``pixels`` the frame's detected pixels with depth, ``nearest`` the distance to the nearest
-    detected point (inf: none), per-instance counts, nearest distances, ``pixel_rc`` (N, 2) rows/cols."""
+    ``pixels`` the frame's detected pixels with depth, ``nearest`` the horizontal distance to the
+    nearest detected point (inf: none), per-instance counts, distances; ``pixel_rc`` the pixels."""
 
     points: np.ndarray
     owner: np.ndarray

@@ -80,15 +80,26 @@ def verifier_data_commands(card: dict) -> list[str]:
             out.append(f"vista-mani data verifier --out {folder}  # (its manifest is not here)")
             continue
         apts = {i[: len("train_000")] for i in ids}
-        flags = [f"--out {folder}"]
-        if "train_000" in apts:
-            flags.append("--heldout")
-        flags += [f"--episode {int(ids[0].split('~')[0][-2:])}"]
-        flags += [f"--per-apartment {len(ids) // max(1, len(apts))}"]
-        if ids[0].endswith("~repaint"):
-            flags.append("--repaint")
-        out.append("vista-mani data verifier " + " ".join(flags))
+        out.append(
+            verifier_data_command(
+                folder,
+                heldout="train_000" in apts,
+                episode=int(ids[0].split("~")[0][-2:]),
+                per_apartment=len(ids) // max(1, len(apts)),
+                repaint=ids[0].endswith("~repaint"),
+            )
+        )
     return out
+
+
+def verifier_data_command(
+    out: str, heldout: bool, episode: int, per_apartment: int, repaint: bool
+) -> str:
+    """The ``vista-mani data verifier`` line with these options (also what the data command writes
+    into its folder's manifest, for the card)."""
+    flags = [f"--out {out}"] + (["--heldout"] if heldout else [])
+    flags += [f"--episode {episode}", f"--per-apartment {per_apartment}"]
+    return "vista-mani data verifier " + " ".join(flags + (["--repaint"] if repaint else []))
 
 
 def as_folders(value: str | list | tuple) -> tuple[str, ...]:

@@ -170,12 +170,13 @@ class Verifier:
         comps = components(mask, self.crop_config.min_pixels)
         if not comps:
             return None
+        pick = 0
         if prefer is not None and len(prefer):
             own = np.zeros(np.shape(mask), dtype=bool)
             own[prefer[:, 0], prefer[:, 1]] = True
-            held = [int(np.count_nonzero(own[c[0]][c[1]])) for c in comps]
-            comps = [comps[int(np.argmax(held))]] if max(held) > 0 else comps
-        sl, comp = comps[0]
+            held = [int(np.count_nonzero(own[sl][comp])) for sl, comp in comps]
+            pick = int(np.argmax(held)) if max(held) > 0 else 0
+        sl, comp = comps[pick]
         x = crop(rgb, sl, comp, self.crop_config)[None]
         return float(self.score_crops(x, category)[0])
 
