@@ -16,7 +16,10 @@ to make choices, or a larger one (``--episode 0 1 2``).
 ``--repaint FILE`` writes the chosen ObjectNav episodes instead, moved to the ``repaint`` variant of
 their apartments (:mod:`vista_mani.envs.scenes.repaint`: unseen colours around the same targets, the
 train-side proxy for val's unseen palettes) as an episodes file for
-``vista-mani eval --episodes-file FILE``; ids get the suffix ``~repaint``.
+``vista-mani eval --episodes-file FILE``; ids get the suffix ``~repaint``. ``--reshape FILE`` writes
+the same (apartment, category, k) choices in the ``reshape`` variant (:mod:`vista_mani.envs.scenes.
+reshape`: furniture shapes no style uses, the proxy for val's unseen shapes); the geometry changes,
+so each is the k-th start the episode generator draws there (:func:`reshaped_episodes`).
 """
 
 from __future__ import annotations
@@ -80,6 +83,27 @@ def repainted_episodes(ids: list[str]) -> list[dict]:
     ]
 
 
+def reshaped_episodes(ids: list[str], workers: int = 1) -> list[dict]:
+    """The train ObjectNav episodes ``ids`` (``train_010_Mug_03``) remade in the ``reshape`` variant
+    of their apartments: same apartment, category and index k, with a start drawn and checked in
+    the reshaped geometry (ids ``train_010_Mug_03~reshape``). One pool task per apartment."""
+    from vista_mani.envs.episodes.gen.common import map_scenes
+    from vista_mani.envs.episodes.gen.objectnav import variant_episodes
+    from vista_mani.envs.scenes.variants import variant_id
+
+    eps = {e["id"]: e for e in load_split("train").episodes}
+    missing = [i for i in ids if i not in eps]
+    if missing:
+        raise ValueError(f"not train ObjectNav episode ids: {missing[:3]}")
+    wanted: dict[str, list[tuple[str, int]]] = {}
+    for i in ids:
+        wanted.setdefault(eps[i]["scene"], []).append((eps[i]["object_type"], int(i[-2:])))
+    calls = [(variant_id(s, "reshape"), "train", w) for s, w in wanted.items()]
+    made = map_scenes(variant_episodes, calls, "reshaped apartments", workers, True)
+    by_id = {e["id"]: e for es in made for e in es}
+    return [by_id[f"{i}~reshape"] for i in ids]
+
+
 def heldout_pasture_ids(
     split: str, per_apartment: int = 4, every: int = HOLDOUT_EVERY
 ) -> list[str]:
@@ -110,6 +134,12 @@ def main(argv: list[str] | None = None) -> int:
         metavar="FILE",
         help="write the ObjectNav episodes, repainted, as an episodes file (.jsonl)",
     )
+    p.add_argument(
+        "--reshape",
+        metavar="FILE",
+        help="write the ObjectNav episodes remade in reshaped apartments as an episodes file",
+    )
+    p.add_argument("--workers", type=int, default=1, help="--reshape: processes")
     args = p.parse_args(argv)
     try:
         if args.pasture:
@@ -117,14 +147,21 @@ def main(argv: list[str] | None = None) -> int:
         else:
             per = args.per_apartment or 8
             ids = [i for k in args.episode for i in heldout_objectnav_ids(per, episode=k)]
-        if args.repaint and args.pasture:
-            raise ValueError("--repaint: ObjectNav only (not with --pasture)")
+        if (args.repaint or args.reshape) and args.pasture:
+            raise ValueError("--repaint / --reshape: ObjectNav only (not with --pasture)")
+        if args.repaint and args.reshape:
+            raise ValueError("--repaint and --reshape: one at a time")
     except ValueError as e:
         p.error(str(e))
     if args.repaint:
         lines = [json.dumps(e) for e in repainted_episodes(ids)]
         Path(args.repaint).write_text("\n".join(lines) + "\n")
         print(f"wrote {args.repaint}: {len(lines)} repainted held-out train episodes")
+        return 0
+    if args.reshape:
+        lines = [json.dumps(e) for e in reshaped_episodes(ids, args.workers)]
+        Path(args.reshape).write_text("\n".join(lines) + "\n")
+        print(f"wrote {args.reshape}: {len(lines)} reshaped held-out train episodes")
         return 0
     print(" ".join(ids))
     return 0

@@ -14,9 +14,12 @@ other train apartments; ``--episode K`` the K-th episode of each (apartment, cat
 variant of their apartments (:mod:`vista_mani.envs.scenes.repaint`: unseen colours around the same
 targets, so the verifier learns crops whose surroundings no train style paints). Resumable:
 episodes are written in chunks of ``--chunk`` (``<out>/chunk_NNN.npz``) and a rerun skips the
-chunks already there.
+chunks already there. ``--reshape`` the same (apartment, category, k) choices in the ``reshape``
+variant (:mod:`vista_mani.envs.scenes.reshape`: furniture shapes no style uses), each with its own
+start drawn in the reshaped geometry (:func:`vista_mani.offline.heldout.reshaped_episodes`).
 
-    vista-mani data verifier --out runs/verifier_data/train [--heldout] [--episode 2] [--repaint]
+    vista-mani data verifier --out runs/verifier_data/train [--heldout] [--episode 2]
+        [--repaint | --reshape]
 """
 
 from __future__ import annotations
@@ -76,7 +79,7 @@ def frame_samples(rgb, probs_cal, seg_category, categories, cfg: CropConfig):
 
 
 def run_episodes(
-    ids: list[str], out: Path, chunk: int, cfg: CropConfig, repaint: bool = False
+    ids: list[str], out: Path, chunk: int, cfg: CropConfig, variant: str | None = None
 ) -> None:
     import gymnasium as gym
     from mani_skill.utils.wrappers import CPUGymWrapper
@@ -93,11 +96,12 @@ def run_episodes(
     from vista_mani.eval.run.loop import ACTION_NAMES
 
     eps = {e["id"]: e for e in load_split("train").episodes}
-    if repaint:
-        from vista_mani.offline.heldout import repainted_episodes
+    if variant is not None:
+        from vista_mani.offline.heldout import repainted_episodes, reshaped_episodes
 
-        eps = {e["id"]: e for e in repainted_episodes([i for i in ids if i in eps])}
-        ids = [f"{i}~repaint" for i in ids]
+        remake = {"repaint": repainted_episodes, "reshape": reshaped_episodes}[variant]
+        eps = {e["id"]: e for e in remake([i for i in ids if i in eps])}
+        ids = [f"{i}~{variant}" for i in ids]
     nouns = [category_words(c) for c in TARGET_CATEGORIES]
     index = {epid: i for i, epid in enumerate(ids)}
     missing = [i for i in ids if i not in eps]
@@ -216,7 +220,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episode", type=int, default=2, help="K-th episode of each pair")
     p.add_argument("--per-apartment", type=int, default=3, help="categories per apartment")
     p.add_argument("--chunk", type=int, default=10, help="episodes per file (resume unit)")
-    p.add_argument("--repaint", action="store_true", help="the episodes' repainted apartments")
+    how = p.add_mutually_exclusive_group()
+    how.add_argument("--repaint", action="store_true", help="the episodes' repainted apartments")
+    how.add_argument("--reshape", action="store_true", help="the episodes' reshaped apartments")
 
 
 def data_command(args: argparse.Namespace) -> str:
@@ -225,20 +231,22 @@ def data_command(args: argparse.Namespace) -> str:
     from vista_mani.eval.pages.models import verifier_data_command
 
     return verifier_data_command(
-        args.out, args.heldout, args.episode, args.per_apartment, args.repaint
+        args.out, args.heldout, args.episode, args.per_apartment, args.repaint, args.reshape
     )
 
 
 def cli(args: argparse.Namespace) -> int:
     ids = episode_ids(args.heldout, args.per_apartment, args.episode)
+    variant = "repaint" if args.repaint else "reshape" if args.reshape else None
     out = Path(args.out)
     cfg = CropConfig()
     out.mkdir(parents=True, exist_ok=True)
     manifest = {
         "schema_version": 1,
-        "episodes": [f"{i}~repaint" for i in ids] if args.repaint else ids,
+        "episodes": [f"{i}~{variant}" for i in ids] if variant else ids,
         "heldout": bool(args.heldout),
         "repaint": bool(args.repaint),
+        "reshape": bool(args.reshape),
         "crop": cfg.__dict__,
         "agent": "cow + learned localizer",
         "labels": {"true_share": TRUE_SHARE, "false_share": FALSE_SHARE},
@@ -246,7 +254,7 @@ def cli(args: argparse.Namespace) -> int:
         "command": data_command(args),
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
-    run_episodes(ids, out, args.chunk, cfg, repaint=args.repaint)
+    run_episodes(ids, out, args.chunk, cfg, variant=variant)
     d = load(out)
     print(f"{out}: {len(d['y'])} crops, {int(d['y'].sum())} true, {int((~d['y']).sum())} false")
     return 0

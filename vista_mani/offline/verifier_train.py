@@ -158,7 +158,8 @@ def selection_entry(path: str) -> dict:
 
 
 def data_parts(data: dict, names: list[str], folders: tuple[str, ...]) -> list[dict]:
-    """Per training folder: its crop count and whether its apartments were repainted."""
+    """Per training folder: its crop count and whether its apartments were repainted or
+    reshaped."""
     out = []
     for k, f in enumerate(folders):
         inside = data["folder"] == k
@@ -168,6 +169,7 @@ def data_parts(data: dict, names: list[str], folders: tuple[str, ...]) -> list[d
                 "folder": f,
                 "n": int(inside.sum()),
                 "repaint": bool(any(names[e].endswith("~repaint") for e in eps)),
+                "reshape": bool(any(names[e].endswith("~reshape") for e in eps)),
             }
         )
     return out

@@ -23,7 +23,9 @@ Variants (:data:`VARIANTS`):
   placement, and both hidden splits leave it out;
 * ``repaint``: the same apartment with every surrounding colour changed, targets untouched
   (:mod:`.repaint`): a development proxy on train apartments for val's unseen palettes; no language
-  split uses it.
+  split uses it;
+* ``reshape``: the apartment's layout seed and colours with furniture shapes no style uses
+  (:mod:`.reshape`): the proxy for val's unseen furniture shapes; own episodes, no language split.
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ VARIANTS: tuple[str, ...] = (
     "hidden",
     "hidden_control",
     "repaint",
+    "reshape",
 )
 UNDER_TYPES: tuple[str, ...] = ("table", "desk", "chair")
 INSIDE_TYPES: tuple[str, ...] = ("shelf", "tv_stand")
@@ -307,6 +310,10 @@ def variant_scene(scene_id: str) -> SceneSpec:
         from vista_mani.envs.scenes.repaint import repaint
 
         return repaint(generate_scene(base), scene_id)
+    if variant == "reshape":
+        from vista_mani.envs.scenes.reshape import reshape
+
+        return reshape(base, scene_id)
     if variant == "hidden":
         # a target none of whose hiding places can be seen from the navigable area stays in plain view
         keep: frozenset[str] = frozenset()

@@ -67,7 +67,7 @@ def verifier_selection_commands(card: dict) -> list[str]:
 def verifier_data_commands(card: dict) -> list[str]:
     """The ``vista-mani data verifier`` line of each data folder the verifier card names: the one
     the card recorded, else rebuilt from the folder's episode ids (category count, episode index,
-    held-out, repainted)."""
+    held-out, repainted, reshaped)."""
     tc = card["train_config"]
     recorded = (card.get("data") or {}).get("commands") or {}
     out = []
@@ -87,19 +87,21 @@ def verifier_data_commands(card: dict) -> list[str]:
                 episode=int(ids[0].split("~")[0][-2:]),
                 per_apartment=len(ids) // max(1, len(apts)),
                 repaint=ids[0].endswith("~repaint"),
+                reshape=ids[0].endswith("~reshape"),
             )
         )
     return out
 
 
 def verifier_data_command(
-    out: str, heldout: bool, episode: int, per_apartment: int, repaint: bool
+    out: str, heldout: bool, episode: int, per_apartment: int, repaint: bool, reshape: bool = False
 ) -> str:
     """The ``vista-mani data verifier`` line with these options (also what the data command writes
     into its folder's manifest, for the card)."""
     flags = [f"--out {out}"] + (["--heldout"] if heldout else [])
     flags += [f"--episode {episode}", f"--per-apartment {per_apartment}"]
-    return "vista-mani data verifier " + " ".join(flags + (["--repaint"] if repaint else []))
+    flags += (["--repaint"] if repaint else []) + (["--reshape"] if reshape else [])
+    return "vista-mani data verifier " + " ".join(flags)
 
 
 def as_folders(value: str | list | tuple) -> tuple[str, ...]:

@@ -92,14 +92,28 @@ def selection_lines(card: dict) -> list[str]:
 
 
 def parts_lines(parts: list[dict]) -> list[str]:
-    """One sentence on the training folders when there are several (plain and repainted)."""
+    """One sentence on the training folders when there are several (plain, repainted,
+    reshaped)."""
     if len(parts) < 2:
         return []
     rp = sum(p["n"] for p in parts if p.get("repaint"))
+    rs = sum(p["n"] for p in parts if p.get("reshape"))
+    said = []
+    if rp:
+        said.append(
+            f"{rp:,} of them from the `repaint` variant of their apartments (the same layout and "
+            "targets under colours no train style uses, the train-side proxy for val's unseen "
+            "palettes)"
+        )
+    if rs:
+        said.append(
+            f"{rs:,} from the `reshape` variant (furniture shapes no style uses, the proxy for "
+            "val's unseen shapes)"
+        )
     return [
         f"The training crops come from {len(parts)} data folders ("
         + ", ".join(f"`{p['folder']}` {p['n']:,}" for p in parts)
-        + f"); {rp:,} of them from the `repaint` variant of their apartments (the same layout "
-        "and targets under colours no train style uses, the train-side proxy for val's unseen "
-        "palettes)."
+        + ")"
+        + ("; " + "; ".join(said) if said else "")
+        + "."
     ]

@@ -75,6 +75,47 @@ def scene_episodes(scene_id: str, split: str) -> tuple[list[dict], dict[str, int
     return out, rejected
 
 
+def variant_episodes(scene_id: str, split: str, wanted: list[tuple[str, int]]) -> list[dict]:
+    """Episodes of a variant scene whose geometry differs from its base (``"train_010~reshape"``):
+    for each ``(category, k)`` the k-th start the base generator's rules draw there, under the id
+    ``"<base>_<category>_<k>~<variant>"`` (the base episode it stands in for, as ``repaint``'s ids).
+    A pair without a k-th start raises ``ValueError`` naming the scene, category and k."""
+    from vista_mani.envs.scenes.variants import split_variant_id, variant_scene
+
+    base, variant = split_variant_id(scene_id)
+    scene = variant_scene(scene_id)
+    preset, geom, follower, lattice = checking_tools(scene)
+    rejected = new_rejections()
+    out = []
+    for cat, k in wanted:
+        tgt = scene.targets(cat)[0]
+        starts = sample_starts(
+            geom,
+            follower,
+            preset,
+            lattice,
+            scene.instance_index(tgt.id),
+            k + 1,
+            f"{scene_id}/{cat}",
+            rejected,
+        )
+        if len(starts) <= k:
+            raise ValueError(f"{scene_id}: {cat} has {len(starts)} starts, no start {k}")
+        ep = {
+            "id": f"{base}_{cat}_{k:02d}~{variant}",
+            "scene": scene_id,
+            "split": split,
+            "task": OBJECTNAV,
+            "object_type": cat,
+            "target_instance_id": tgt.id,
+            "target_position": [round(float(v), 4) for v in tgt.position],
+            **starts[k],
+        }
+        validate_episode(ep)
+        out.append(ep)
+    return out
+
+
 def _order(episodes: list[dict], scene_ids: list[str]) -> list[dict]:
     """The split's file order (see the module docstring); drops the ``_order`` keys."""
     scene_pos = {sid: i for i, sid in enumerate(scene_ids)}

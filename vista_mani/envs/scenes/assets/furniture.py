@@ -2,9 +2,10 @@
 
 Furniture frame: origin on the floor at the centre of the footprint, the *front* faces local +x (the side
 a person uses; the back goes against a wall), depth ``d`` along x, width ``w`` along y, height ``h``.
-Every type has four variants (:data:`VARIANTS`); train styles use the first two, val the third and test
-the fourth, so held-out scenes also look different. Support surfaces are derived from the geometry
-(:func:`support_surfaces`), so they need no extra field in the scene spec and always match what is drawn.
+Every type has five variants (:data:`VARIANTS`); train styles use the first two, val the third
+and test the fourth, so held-out scenes also look different; the fifth is used by no style, only
+by the ``reshape`` variant of train apartments (:mod:`.furniture_reshape`). Support surfaces are
+derived from the geometry (:func:`support_surfaces`), so they need no extra field in the scene spec and always match what is drawn.
 """
 
 from __future__ import annotations
@@ -15,9 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from vista_mani.envs.scenes.assets.furniture_builders import BUILDERS, Palette
+from vista_mani.envs.scenes.assets.furniture_reshape import RESHAPE_BUILDERS, RESHAPE_NAMES
 from vista_mani.envs.scenes.spec import Instance, Part
 
-VARIANTS: dict[str, tuple[str, ...]] = {
+_BASE_VARIANTS: dict[str, tuple[str, ...]] = {
     "table": ("four_leg", "trestle", "pedestal", "round_leg"),
     "desk": ("four_leg", "side_drawers", "panel", "metal_frame"),
     "sofa": ("block", "legged", "round_arm", "low_back"),
@@ -28,6 +30,11 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "chair": ("four_leg", "armchair", "slat_back", "round_leg"),
     "dresser": ("drawers3", "drawer_grid", "legged", "tall"),
 }
+VARIANTS: dict[str, tuple[str, ...]] = {
+    t: (*vs, RESHAPE_NAMES[t]) for t, vs in _BASE_VARIANTS.items()
+}
+#: index of the reshape variant in every :data:`VARIANTS` tuple (no split's style uses it)
+RESHAPE_INDEX = 4
 #: Furniture types whose top surfaces may carry target objects.
 SUPPORT_TYPES: tuple[str, ...] = ("table", "desk", "shelf", "tv_stand", "counter", "dresser")
 
@@ -70,6 +77,8 @@ def build_furniture(ftype: str, variant: str, dims, palette: Palette) -> tuple[P
     if variant not in VARIANTS[ftype]:
         raise KeyError(f"{ftype}: unknown variant {variant!r} (known: {VARIANTS[ftype]})")
     d, w, h = (float(x) for x in dims)
+    if variant == RESHAPE_NAMES[ftype]:
+        return tuple(RESHAPE_BUILDERS[ftype](variant, d, w, h, palette))
     return tuple(BUILDERS[ftype](variant, d, w, h, palette))
 
 

@@ -54,13 +54,20 @@ _KIND_ORDER = {"structure": 0, "furniture": 1, "target": 2}
 
 
 def build_scene(
-    scene_id: str, split: str, seed: int, attempt: int, extras: ExtrasFn | None = None
+    scene_id: str,
+    split: str,
+    seed: int,
+    attempt: int,
+    extras: ExtrasFn | None = None,
+    variant_pool: dict[str, tuple[str, ...]] | None = None,
 ) -> SceneSpec:
     """One layout try (sub-seed ``attempt``), not yet checked for findability.
 
     ``extras(ctx, targets)`` (language-task variants, :mod:`vista_mani.envs.scenes.variants`) may add,
     move or replace target instances after the 12 base targets are placed; it runs on the same placement
-    context, so what it adds obeys the same navigability and overlap rules.
+    context, so what it adds obeys the same navigability and overlap rules. ``variant_pool``
+    replaces the style's furniture variants (the ``reshape`` variant,
+    :mod:`vista_mani.envs.scenes.reshape`).
     """
     rng = np.random.default_rng([seed, attempt])
     styles = split_styles(split)
@@ -82,7 +89,8 @@ def build_scene(
     for room, cell in zip(rooms, cells, strict=True):
         insts, k = room_structure(room, cell, width, height, doors, WALL_HEIGHT, k)
         instances += insts
-    variants = {t: str(v[int(rng.integers(len(v)))]) for t, v in style.variants.items()}
+    pool = style.variants if variant_pool is None else variant_pool
+    variants = {t: str(v[int(rng.integers(len(v)))]) for t, v in pool.items()}
     navs = {r.id: RoomNav(r.bounds, [d for d in doors if r.id in d.rooms]) for r in rooms}
     for r in rooms:
         if not navs[r.id].ok():
