@@ -322,7 +322,8 @@ def test_the_data_command_travels_from_the_manifest_to_the_card_and_the_page(tmp
     from vista_mani.offline.verifier_train import data_commands
 
     args = argparse.Namespace(
-        out=str(tmp_path / "rp"), heldout=False, episode=4, per_apartment=2, repaint=True
+        out=str(tmp_path / "rp"), heldout=False, episode=4, per_apartment=2, repaint=True,
+        reshape=False,
     )
     line = data_command(args)
     assert (

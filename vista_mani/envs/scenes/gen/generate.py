@@ -24,6 +24,7 @@ z up, floor z = 0, metres, yaw radians (see :mod:`vista_mani.envs.scenes.spec`).
 from __future__ import annotations
 
 import hashlib
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
@@ -89,8 +90,9 @@ def build_scene(
     for room, cell in zip(rooms, cells, strict=True):
         insts, k = room_structure(room, cell, width, height, doors, WALL_HEIGHT, k)
         instances += insts
-    pool = style.variants if variant_pool is None else variant_pool
-    variants = {t: str(v[int(rng.integers(len(v)))]) for t, v in pool.items()}
+    if variant_pool is not None:  # the style's colours, other shapes (chairs read the pool too)
+        style = replace(style, variants=variant_pool)
+    variants = {t: str(v[int(rng.integers(len(v)))]) for t, v in style.variants.items()}
     navs = {r.id: RoomNav(r.bounds, [d for d in doors if r.id in d.rooms]) for r in rooms}
     for r in rooms:
         if not navs[r.id].ok():
