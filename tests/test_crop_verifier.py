@@ -322,7 +322,11 @@ def test_the_data_command_travels_from_the_manifest_to_the_card_and_the_page(tmp
     from vista_mani.offline.verifier_train import data_commands
 
     args = argparse.Namespace(
-        out=str(tmp_path / "rp"), heldout=False, episode=4, per_apartment=2, repaint=True,
+        out=str(tmp_path / "rp"),
+        heldout=False,
+        episode=4,
+        per_apartment=2,
+        repaint=True,
         reshape=False,
     )
     line = data_command(args)
@@ -340,3 +344,28 @@ def test_the_data_command_travels_from_the_manifest_to_the_card_and_the_page(tmp
         line,
         f"vista-mani data verifier --out {tmp_path / 'gone'}  # (its manifest is not here)",
     ]
+
+
+def test_a_reshaped_folder_is_rebuilt_with_its_flag(tmp_path):
+    """Folders of reshaped apartments (ids ``...~reshape``) print ``--reshape``, whether the line
+    comes from the data command or is rebuilt from the manifest's ids."""
+    import argparse
+
+    from vista_mani.eval.pages.models import verifier_data_commands
+    from vista_mani.offline.verifier_data import data_command
+
+    args = argparse.Namespace(
+        out=str(tmp_path / "rs"),
+        heldout=True,
+        episode=3,
+        per_apartment=1,
+        repaint=False,
+        reshape=True,
+    )
+    line = data_command(args)
+    assert line.endswith("--heldout --episode 3 --per-apartment 1 --reshape")
+    (tmp_path / "rs").mkdir()
+    ids = [f"train_{i:03d}_Mug_03~reshape" for i in range(0, 60, 10)]
+    (tmp_path / "rs" / "manifest.json").write_text(json.dumps({"episodes": ids}))
+    tc = {"data": [], "heldout_data": args.out}
+    assert verifier_data_commands({"train_config": tc}) == [line]

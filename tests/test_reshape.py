@@ -62,7 +62,10 @@ def test_reshaped_episodes_are_drawn_in_the_new_geometry(tmp_path):
     assert [e["id"] for e in eps] == [f"{i}~reshape" for i in ids]
     assert {e["scene"] for e in eps} == {"train_010~reshape"}
     base = {e["id"]: e for e in load_split("train").episodes}
-    assert any(e["initial_position"] != base[i]["initial_position"] for e, i in zip(eps, ids))
+    moved = [
+        e["initial_position"] != base[i]["initial_position"] for e, i in zip(eps, ids, strict=True)
+    ]
+    assert any(moved)
     assert reshaped_episodes(ids) == eps
     with pytest.raises(ValueError, match="not train ObjectNav"):
         reshaped_episodes(["val_000_Mug_00"])
