@@ -270,6 +270,15 @@ VAL_INFORMED = [
     "those 144 and dropped, with no val run: the localizer's evidence threshold 0.4 instead of "
     "the calibrated 0.5 (more detections for the verifier to sort) changed 73 trajectories, won "
     "7 and lost 9 (SR 94.4 -> 93.1, 87.5 -> 86.1; timeouts 6 -> 4, wrong-place stops 7 -> 11);",
+    "- issue 14, commits 4affd46-95255c6 (2026-12-18), after the val rows of ac66d3e; no val "
+    "run informed them and the rows and weights are unchanged. A `reshape` scene variant (train "
+    "apartments furnished with a fifth variant of every furniture type that no style uses) is "
+    "the train-side proxy for val's unseen furniture shapes: on its 72 held-out episodes "
+    "(`heldout --per-apartment 12 --episode 9 --reshape`) VISTA scores SR 87.5, SPL 52.1 against "
+    "94.4, 64.3 on the same apartments unreshaped, and the crop verifier's stop-like AUC falls "
+    "from 0.924 to 0.838 on crops of the reshaped held-out apartments. A verifier retrained "
+    "with crops of the reshaped train apartments too is a candidate, not shipped (see issue 14's "
+    "notes);",
     "- issue 15 (routes): no val run informed it. The issue's own val_unseen numbers (search for "
     "the stopping landmark alone) motivated route following; its constants were chosen on the "
     "first 24 TRAIN routes, the parser on train instructions (a held-out-phrasing proxy built "
