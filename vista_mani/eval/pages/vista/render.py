@@ -286,7 +286,8 @@ VAL_INFORMED = [
     "reshaped set shares the new shapes with the training crops, so only val tests unseen "
     "shapes. Val at 14c4d47: SR 82.2 -> 82.2, SPL 50.4 -> 50.9, 25 of 180 trajectories "
     "changed, 2 won, 2 lost; wrong-place stops 19 -> 16, timeouts 13 -> 16. Nothing was "
-    "chosen from it;",
+    "chosen from it. Its 7.29 decisions/s (8.84 at ac66d3e) is not re-measured: every stage "
+    "and the simulator's own step slowed alike, and the verifier costs 0.3 ms a decision;",
     "- issue 15 (routes): no val run informed it. The issue's own val_unseen numbers (search for "
     "the stopping landmark alone) motivated route following; its constants were chosen on the "
     "first 24 TRAIN routes, the parser on train instructions (a held-out-phrasing proxy built "
