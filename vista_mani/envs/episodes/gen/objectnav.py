@@ -36,42 +36,50 @@ EPISODES_PER_CATEGORY = 10
 MINI_EPISODES = 12
 
 
+def _starts(scene, tools, cat: str, n: int, rejected: dict[str, int]):
+    """(the category's first instance, up to ``n`` checked starts for it) in ``scene``."""
+    preset, geom, follower, lattice = tools
+    tgt = scene.targets(cat)[0]
+    starts = sample_starts(
+        geom,
+        follower,
+        preset,
+        lattice,
+        scene.instance_index(tgt.id),
+        n,
+        f"{scene.scene_id}/{cat}",
+        rejected,
+    )
+    return tgt, starts
+
+
+def _episode(episode_id: str, scene_id: str, split: str, cat: str, tgt, start: dict) -> dict:
+    return {
+        "id": episode_id,
+        "scene": scene_id,
+        "split": split,
+        "task": OBJECTNAV,
+        "object_type": cat,
+        "target_instance_id": tgt.id,
+        "target_position": [round(float(v), 4) for v in tgt.position],
+        **start,
+    }
+
+
 def scene_episodes(scene_id: str, split: str) -> tuple[list[dict], dict[str, int]]:
     """All episodes of one scene (before global ordering) and the rejection counts."""
     scene = generate_scene(scene_id)
-    preset, geom, follower, lattice = checking_tools(scene)
+    tools = checking_tools(scene)
     rejected = new_rejections()
     out = []
     for c_idx, cat in enumerate(TARGET_CATEGORIES):
-        targets = scene.targets(cat)
-        if not targets:
+        if not scene.targets(cat):
             rejected["too_few_starts"] += EPISODES_PER_CATEGORY
             continue
-        tgt = targets[0]
-        starts = sample_starts(
-            geom,
-            follower,
-            preset,
-            lattice,
-            scene.instance_index(tgt.id),
-            EPISODES_PER_CATEGORY,
-            f"{scene_id}/{cat}",
-            rejected,
-        )
+        tgt, starts = _starts(scene, tools, cat, EPISODES_PER_CATEGORY, rejected)
         for made, st in enumerate(starts):
-            out.append(
-                {
-                    "id": f"{scene_id}_{cat}_{made:02d}",
-                    "scene": scene_id,
-                    "split": split,
-                    "task": OBJECTNAV,
-                    "object_type": cat,
-                    "target_instance_id": tgt.id,
-                    "target_position": [round(float(v), 4) for v in tgt.position],
-                    **st,
-                    "_order": (made, c_idx),
-                }
-            )
+            ep = _episode(f"{scene_id}_{cat}_{made:02d}", scene_id, split, cat, tgt, st)
+            out.append(ep | {"_order": (made, c_idx)})
     return out, rejected
 
 
@@ -84,33 +92,14 @@ def variant_episodes(scene_id: str, split: str, wanted: list[tuple[str, int]]) -
 
     base, variant = split_variant_id(scene_id)
     scene = variant_scene(scene_id)
-    preset, geom, follower, lattice = checking_tools(scene)
+    tools = checking_tools(scene)
     rejected = new_rejections()
     out = []
     for cat, k in wanted:
-        tgt = scene.targets(cat)[0]
-        starts = sample_starts(
-            geom,
-            follower,
-            preset,
-            lattice,
-            scene.instance_index(tgt.id),
-            k + 1,
-            f"{scene_id}/{cat}",
-            rejected,
-        )
+        tgt, starts = _starts(scene, tools, cat, k + 1, rejected)
         if len(starts) <= k:
             raise ValueError(f"{scene_id}: {cat} has {len(starts)} starts, no start {k}")
-        ep = {
-            "id": f"{base}_{cat}_{k:02d}~{variant}",
-            "scene": scene_id,
-            "split": split,
-            "task": OBJECTNAV,
-            "object_type": cat,
-            "target_instance_id": tgt.id,
-            "target_position": [round(float(v), 4) for v in tgt.position],
-            **starts[k],
-        }
+        ep = _episode(f"{base}_{cat}_{k:02d}~{variant}", scene_id, split, cat, tgt, starts[k])
         validate_episode(ep)
         out.append(ep)
     return out

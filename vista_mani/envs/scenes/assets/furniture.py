@@ -5,7 +5,8 @@ a person uses; the back goes against a wall), depth ``d`` along x, width ``w`` a
 Every type has five variants (:data:`VARIANTS`); train styles use the first two, val the third
 and test the fourth, so held-out scenes also look different; the fifth is used by no style, only
 by the ``reshape`` variant of train apartments (:mod:`.furniture_reshape`). Support surfaces are
-derived from the geometry (:func:`support_surfaces`), so they need no extra field in the scene spec and always match what is drawn.
+derived from the geometry (:func:`support_surfaces`), so they need no extra field in the scene spec
+and always match what is drawn.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     t: (*vs, RESHAPE_NAMES[t]) for t, vs in _BASE_VARIANTS.items()
 }
 #: index of the reshape variant in every :data:`VARIANTS` tuple (no split's style uses it)
-RESHAPE_INDEX = 4
+RESHAPE_INDEX = len(_BASE_VARIANTS["table"])
 #: Furniture types whose top surfaces may carry target objects.
 SUPPORT_TYPES: tuple[str, ...] = ("table", "desk", "shelf", "tv_stand", "counter", "dresser")
 
