@@ -266,6 +266,11 @@ def test_the_recolouring_choice_is_copied_into_the_card_and_rendered(tmp_path):
     assert any("| 0.5 | 0.900 | 90.0 | 40.0 | 0.930 |" in line for line in selection_lines(card))
     (cmd,) = verifier_selection_commands(card)
     assert "--recolour 0.5 --unseen-styles coastal" in cmd and "--steps 9" in cmd
+    # the cross-style card gone (a clean checkout): the schedule the entry recorded, not the card's
+    (tmp_path / "c.json").unlink()
+    card["recolour_selection"] = [entry | {"train_config": {"steps": 7, "threads": 2}}]
+    (cmd,) = verifier_selection_commands(card)
+    assert "--steps 7 --threads 2" in cmd
 
 
 def _chunk(folder, ids, n, seed):

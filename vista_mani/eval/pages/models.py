@@ -52,8 +52,8 @@ def verifier_selection_commands(card: dict) -> list[str]:
     for e in sel:
         try:  # the cross-style run's own schedule (it may differ from the shipped one's)
             own = json.loads(Path(e["card"]).read_text())["train_config"]
-        except (OSError, ValueError, KeyError):
-            own = {}
+        except (OSError, ValueError, KeyError):  # else the schedule the entry recorded
+            own = e.get("train_config") or {}
         tc = card["train_config"] | {k: own[k] for k in ("steps", "threads") if k in own}
         out.append(
             f"vista-mani train verifier --steps {tc['steps']} --threads {tc['threads']} "
