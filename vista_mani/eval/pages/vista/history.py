@@ -4,6 +4,29 @@ Why a module of its own: the record grows with every decision (each bullet names
 train-side evidence and whether a val run came first), and it is text, not rendering logic.
 """
 
+VERIFIER_V3 = [
+    "- issue 14, commit 37049d3 (2026-12-18), after the val rows of 14c4d47; **the VISTA rows "
+    "on this page are at 37049d3** (CoW's stay at ac66d3e: its code and weights did not "
+    "change). No val run informed it. The crop verifier was retrained on every train-side crop "
+    "folder at hand: plain episodes 2 and 0, repainted episode 0, reshaped episodes 2 and 0 "
+    "(47,031 crops against 20,680), its step budget scaled to keep the previous card's ~6 "
+    "passes over the crops (4,500 steps). Of three candidates (fewer folders, or fewer steps), "
+    "the one with the highest held-out stop-like AUC over all held-out crops went to the closed "
+    "loop: 0.950, against 0.938 for the weights it replaces (repainted held-out crops alone "
+    "0.876 -> 0.906, reshaped 0.963 -> 0.972, plain 0.935 -> 0.940). It shipped by the rule of "
+    "14c4d47, written down before its runs: on the same 216 held-out episodes 23 trajectories "
+    "changed, 4 won, 2 lost (SR 94.4 -> 95.8, 87.5 -> 87.5, 88.9 -> 90.3). A verifier trained "
+    "with repainted crops was shipped once before and reverted after val (40b5b73, 2eb2a0b); "
+    "this one was to stay whatever val showed. Val at 37049d3: SR 82.2 -> 82.2 (148 of 180), "
+    "SPL 50.9 -> 51.2, 18 of 180 trajectories changed, 1 won, 1 lost; wrong-place stops 16 -> "
+    "17, timeouts 16 -> 15. Against issue 8's CoW + learned (`runs/h14/cow_issue8_63962b0`, "
+    "137 of 180) VISTA is still +6.1 [+0.8, +11.5], short of the issue's +8 (152 "
+    "successes). The run shared "
+    "the machine with nothing else: 9.86 decisions/s (101.4 ms a decision; 7.29 at 14c4d47 on "
+    "a shared machine, 8.84 at ac66d3e), with every stage faster alike;",
+]
+
+
 VAL_INFORMED = [
     "**What val runs informed** (every threshold, weight and checkpoint was chosen on train or "
     "held-out train apartments; these design changes followed observations on val runs):",
@@ -166,9 +189,9 @@ VAL_INFORMED = [
     "those 144 and dropped, with no val run: the localizer's evidence threshold 0.4 instead of "
     "the calibrated 0.5 (more detections for the verifier to sort) changed 73 trajectories, won "
     "7 and lost 9 (SR 94.4 -> 93.1, 87.5 -> 86.1; timeouts 6 -> 4, wrong-place stops 7 -> 11);",
-    "- issue 14, commits 4affd46-14c4d47 (2026-12-18), after the val rows of ac66d3e; **the "
-    "VISTA rows on this page are at 14c4d47** (CoW's stay at ac66d3e: its code and weights did "
-    "not change). No val run informed it. A `reshape` scene variant (train apartments "
+    "- issue 14, commits 4affd46-14c4d47 (2026-12-18), after the val rows of ac66d3e; the "
+    "VISTA rows were at 14c4d47 until 37049d3 (below; `runs/results_14c4d47`). No val run "
+    "informed it. A `reshape` scene variant (train apartments "
     "furnished with a fifth variant of every furniture type, which no style uses) is the "
     "train-side proxy for val's unseen furniture shapes: on its 72 held-out episodes (`heldout "
     "--per-apartment 12 --episode 9 --reshape`) VISTA scored SR 87.5, SPL 52.1 against 94.4, "
@@ -181,8 +204,10 @@ VAL_INFORMED = [
     "reshaped set shares the new shapes with the training crops, so only val tests unseen "
     "shapes. Val at 14c4d47: SR 82.2 -> 82.2, SPL 50.4 -> 50.9, 25 of 180 trajectories "
     "changed, 2 won, 2 lost; wrong-place stops 19 -> 16, timeouts 13 -> 16. Nothing was "
-    "chosen from it. Its 7.29 decisions/s (8.84 at ac66d3e) is not re-measured: every stage "
-    "and the simulator's own step slowed alike, and the verifier costs 0.3 ms a decision;",
+    "chosen from it. Its 7.29 decisions/s (8.84 at ac66d3e) came from a run that shared the "
+    "machine: every stage and the simulator's own step slowed alike, and the verifier costs "
+    "0.3 ms a decision (re-measured on a quiet machine at 37049d3, below);",
+    *VERIFIER_V3,
     "- issue 15 (routes): no val run informed it. The issue's own val_unseen numbers (search for "
     "the stopping landmark alone) motivated route following; its constants were chosen on the "
     "first 24 TRAIN routes, the parser on train instructions (a held-out-phrasing proxy built "
